@@ -1,0 +1,19 @@
+"""dcmrl_envs: meta-RL task families (maze, kitchen) as Gymnasium environments, and their offline datasets.
+
+Importing the package registers every env id::
+
+    import gymnasium as gym
+    import dcmrl_envs  # noqa: F401
+    env = gym.make("DCMRLMaze-train-v0")
+
+``gym.make("dcmrl_envs:DCMRLMaze-train-v0")`` imports it for you.
+"""
+
+from dcmrl_envs.registration import MAZE_IDS, register_envs
+from dcmrl_envs.tasks import MazeTask
+
+__version__ = "0.1.0"
+
+register_envs()
+
+__all__ = ["MAZE_IDS", "MazeTask", "register_envs", "__version__"]

@@ -1,0 +1,3 @@
+from dcmrl_envs.cli import main
+import sys
+sys.exit(main())

@@ -1,0 +1,285 @@
+"""The DCMRL maze task families: a point mass in a 2-D maze, the goal hidden from the agent.
+
+Physics are Gymnasium-Robotics' PointMaze (the D4RL maze2d point mass): the MJCF model is built by
+:class:`gymnasium_robotics.envs.maze.maze_v4.Maze` and loaded through its ``PointEnv``; a step
+clips the ball's velocity to +-5, applies the clipped 2-D force and calls ``mj_step`` once, exactly
+as ``PointEnv.step`` does (a test checks the two trajectories are identical).
+
+Everything the agent sees and does is in the *task frame* of the paper's task files:
+``(x, y) = (row, column)`` of the layout grid, one unit per cell. The action is the force along
+those two axes, in ``[-1, 1]^2``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from os import path
+from typing import Any, Optional, Sequence, SupportsFloat, Union
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+from dcmrl_envs.maze import families as fam
+from dcmrl_envs.maze.layout import (
+    PAPER_LAYOUT_SEED,
+    PAPER_LAYOUT_SIZE,
+    LayoutLike,
+    is_free,
+    paper_layout,
+    parse_layout,
+    sample_layout,
+)
+from dcmrl_envs.tasks import MazeTask, select_task_id
+
+MAX_SPEED = 5.0  # PointEnv clips each velocity component to +-5 before every step
+START_NOISE = 0.1  # U(-0.1, 0.1) on each start coordinate
+VELOCITY_NOISE = 0.1  # N(0, 0.1) on each start velocity component
+
+_WALL_RGB = np.array([179, 128, 77], dtype=np.uint8)
+_FREE_RGB = np.array([235, 235, 235], dtype=np.uint8)
+_GOAL_RGB = np.array([220, 40, 40], dtype=np.uint8)
+_AGENT_RGB = np.array([40, 90, 220], dtype=np.uint8)
+
+
+def _build_point_env(layout: np.ndarray):
+    """Build Gymnasium-Robotics' point-mass model on ``layout``; leave no temporary file behind."""
+    from gymnasium_robotics.envs.maze.maze_v4 import Maze
+    from gymnasium_robotics.envs.maze.point import PointEnv
+
+    import gymnasium_robotics.envs.maze.point as point_module
+
+    agent_xml = path.join(path.dirname(point_module.__file__), "../assets/point/point.xml")
+    _, xml_path = Maze.make_maze(agent_xml, layout.tolist(), maze_size_scaling=1, maze_height=0.4)
+    try:
+        return PointEnv(xml_file=xml_path)
+    finally:
+        os.remove(xml_path)
+
+
+class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
+    """A family of point-mass maze tasks that differ only in their (hidden) goal.
+
+    Observation: ``float32 (4,)`` = ``(x, y, vx, vy)`` in the task frame; with
+    ``goal_observable=True``, ``(6,)`` with the goal appended.
+    Action: ``float32 (2,)`` force along x (rows) and y (columns), clipped to ``[-1, 1]``.
+    Reward: ``sparse`` gives 1.0 when the position after the step is within ``success_radius`` of
+    the goal (and the episode terminates); ``dense`` gives ``exp(-distance)`` and terminates in the
+    same way. The time limit (2000 steps for the registered ids) comes from ``gym.make``.
+
+    Args:
+        family: a built-in family (``train``, ``train20``, ``train10``, ``target``, ``top-train``,
+            ``top-target``, ``bottom-target``); ignored if ``goals`` is given.
+        goals: custom goals ``[(row, col), ...]`` instead of a family; each must lie in a free cell.
+        start: custom start ``(row, col)``; default the paper's ``(10, 10)``.
+        reward_type: ``"sparse"`` (the paper's) or ``"dense"``.
+        goal_observable: append the goal to the observation (oracle / multi-task use).
+        success_radius: distance to the goal that counts as success (the paper's 1.0).
+        layout: a custom layout (text of ``#``/``O`` rows or a 0/1 grid, border included).
+        layout_size, layout_seed: sample a layout with :func:`~dcmrl_envs.maze.layout.sample_layout`
+            instead (``20, 0`` is the paper's). On a layout other than the paper's, the family's goals
+            and start keep their relative position and move to the nearest free cell.
+        render_mode: ``None`` or ``"rgb_array"`` (a top-down picture of maze, agent and goal).
+        render_cell_px: pixels per maze cell in rendered frames.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
+
+    def __init__(
+        self,
+        family: str = "train",
+        *,
+        goals: Optional[Sequence[Sequence[float]]] = None,
+        start: Optional[Sequence[float]] = None,
+        reward_type: str = "sparse",
+        goal_observable: bool = False,
+        success_radius: Optional[float] = None,
+        layout: Optional[LayoutLike] = None,
+        layout_size: Optional[int] = None,
+        layout_seed: Optional[int] = None,
+        render_mode: Optional[str] = None,
+        render_cell_px: int = 16,
+    ) -> None:
+        EzPickle.__init__(
+            self,
+            family,
+            goals=goals,
+            start=start,
+            reward_type=reward_type,
+            goal_observable=goal_observable,
+            success_radius=success_radius,
+            layout=layout,
+            layout_size=layout_size,
+            layout_seed=layout_seed,
+            render_mode=render_mode,
+            render_cell_px=render_cell_px,
+        )
+        if reward_type not in ("sparse", "dense"):
+            raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.layout = self._make_layout(layout, layout_size, layout_seed)
+        self.success_radius = float(fam.paper_success_radius() if success_radius is None else success_radius)
+        if not self.success_radius > 0:
+            raise ValueError(f"success_radius must be positive, got {success_radius!r}")
+        self.reward_type = reward_type
+        self.goal_observable = bool(goal_observable)
+        self.render_mode = render_mode
+        self.render_cell_px = int(render_cell_px)
+
+        self.family = "custom" if goals is not None else family
+        self.tasks: tuple[MazeTask, ...] = self._make_tasks(family, goals, start)
+        self.task_id = 0
+        self.task: MazeTask = self.tasks[0]
+
+        self._point_env = _build_point_env(self.layout)
+        self.model: mujoco.MjModel = self._point_env.model
+        self.data: mujoco.MjData = self._point_env.data
+        self._h, self._w = self.layout.shape
+        self._background: Optional[np.ndarray] = None
+
+        lo = np.array([-0.5, -0.5, -np.inf, -np.inf], dtype=np.float32)
+        hi = np.array([self._h - 0.5, self._w - 0.5, np.inf, np.inf], dtype=np.float32)
+        if self.goal_observable:
+            lo, hi = np.concatenate([lo, lo[:2]]), np.concatenate([hi, hi[:2]])
+        self.observation_space = spaces.Box(lo, hi, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+    # ------------------------------------------------------------------ construction helpers
+    @staticmethod
+    def _make_layout(layout: Optional[LayoutLike], size: Optional[int], seed: Optional[int]) -> np.ndarray:
+        if layout is not None and (size is not None or seed is not None):
+            raise ValueError("give either layout= or layout_size=/layout_seed=, not both")
+        if layout is not None:
+            return parse_layout(layout)
+        if size is None and seed is None:
+            return paper_layout()
+        return sample_layout(
+            PAPER_LAYOUT_SIZE if size is None else size, PAPER_LAYOUT_SEED if seed is None else seed
+        )
+
+    def _check_point(self, point: Sequence[float], what: str) -> tuple[float, float]:
+        try:
+            x, y = (float(v) for v in point)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{what} must be a (row, column) pair of numbers, got {point!r}") from err
+        h, w = self.layout.shape
+        if not (0 <= x <= h - 1 and 0 <= y <= w - 1):
+            raise ValueError(f"{what} {point!r} lies outside the maze (rows 0..{h - 1}, columns 0..{w - 1})")
+        if not is_free(self.layout, (x, y)):
+            raise ValueError(f"{what} {point!r} lies in a wall cell of the layout; choose a free ('O') cell")
+        return x, y
+
+    def _make_tasks(
+        self, family: str, goals: Optional[Sequence[Sequence[float]]], start: Optional[Sequence[float]]
+    ) -> tuple[MazeTask, ...]:
+        paper = self.layout.shape == fam.PAPER_SHAPE and bool((self.layout == paper_layout()).all())
+        if goals is None:
+            goal_list = fam.family_goals(family)
+            if not paper:
+                goal_list = fam.transfer_points(goal_list, self.layout, fam.PAPER_SHAPE)
+        else:
+            if len(goals) == 0:
+                raise ValueError("goals must list at least one (row, column) goal")
+            goal_list = goals
+        if start is None:
+            start_point = fam.paper_start()
+            if not paper:
+                start_point = fam.transfer_points([start_point], self.layout, fam.PAPER_SHAPE)[0]
+        else:
+            start_point = start
+        start_point = self._check_point(start_point, "start")
+        return tuple(MazeTask(start=start_point, goal=self._check_point(g, f"goal {k}")) for k, g in enumerate(goal_list))
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def _obs(self) -> np.ndarray:
+        qpos, qvel = self.data.qpos, self.data.qvel
+        # centred frame (x right, y up) -> task frame (row, column)
+        x = self._h / 2 - 0.5 - qpos[1]
+        y = qpos[0] + self._w / 2 - 0.5
+        if self.goal_observable:
+            gx, gy = self.task.goal
+            return np.array([x, y, -qvel[1], qvel[0], gx, gy], dtype=np.float32)
+        return np.array([x, y, -qvel[1], qvel[0]], dtype=np.float32)
+
+    def _distance(self) -> float:
+        qpos = self.data.qpos
+        gx, gy = self.task.goal
+        return math.hypot(self._h / 2 - 0.5 - qpos[1] - gx, qpos[0] + self._w / 2 - 0.5 - gy)
+
+    def _info(self, success: bool) -> dict[str, Any]:
+        return {"task_id": self.task_id, "success": success, "is_success": success}
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self.task_id = select_task_id(self.np_random, self.tasks, options)
+        self.task = self.tasks[self.task_id]
+        rng = self.np_random
+        sx, sy = self.task.start
+        x, y = sx + rng.uniform(-START_NOISE, START_NOISE), sy + rng.uniform(-START_NOISE, START_NOISE)
+        vx, vy = rng.normal(0.0, VELOCITY_NOISE, size=2)
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = (y + 0.5 - self._w / 2, self._h / 2 - 0.5 - x)
+        self.data.qvel[:] = (vy, -vx)
+        mujoco.mj_forward(self.model, self.data)
+        return self._obs(), self._info(self._distance() <= self.success_radius)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,) or not np.isfinite(a).all():
+            raise ValueError(f"action must be 2 finite numbers (force along rows, columns), got {action!r}")
+        data = self.data
+        np.clip(data.qvel, -MAX_SPEED, MAX_SPEED, out=data.qvel)
+        # task-frame force (rows, columns) -> centred-frame actuators (x right, y up)
+        data.ctrl[0] = min(max(a[1], -1.0), 1.0)
+        data.ctrl[1] = -min(max(a[0], -1.0), 1.0)
+        mujoco.mj_step(self.model, data)
+        dist = self._distance()
+        success = dist <= self.success_radius
+        if self.reward_type == "sparse":
+            reward = 1.0 if success else 0.0
+        else:
+            reward = math.exp(-dist)
+        return self._obs(), reward, success, False, self._info(success)
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> Optional[np.ndarray]:
+        """A top-down ``uint8 (H*px, W*px, 3)`` picture: walls, the goal's success disc, the agent.
+
+        The task frame's x (row) runs to the right and y (column) up, as in the paper's figures and
+        in :mod:`dcmrl_envs.maze.plot`. Drawn with numpy, so it works without an OpenGL context.
+        """
+        if self.render_mode is None:
+            gym.logger.warn("render() was called without a render_mode; pass render_mode='rgb_array' to gym.make")
+            return None
+        px = self.render_cell_px
+        if self._background is None:
+            picture = self.layout.T[::-1]  # image row 0 = the largest y, image column = x
+            cells = np.where(picture[..., None] == 1, _WALL_RGB, _FREE_RGB).astype(np.uint8)
+            self._background = np.repeat(np.repeat(cells, px, axis=0), px, axis=1)
+        frame = self._background.copy()
+        obs = self._obs()
+        self._disc(frame, self.task.goal, self.success_radius, _GOAL_RGB, alpha=0.35)
+        self._disc(frame, self.task.goal, 0.15, _GOAL_RGB, alpha=1.0)
+        self._disc(frame, (obs[0], obs[1]), 0.3, _AGENT_RGB, alpha=1.0)
+        return frame
+
+    def _disc(self, frame: np.ndarray, centre: Sequence[float], radius: float, rgb: np.ndarray, alpha: float) -> None:
+        px = self.render_cell_px
+        ys = self._w - 0.5 - (np.arange(frame.shape[0]) + 0.5) / px  # image rows, top = largest y
+        xs = (np.arange(frame.shape[1]) + 0.5) / px - 0.5  # image columns
+        mask = (xs[None, :] - centre[0]) ** 2 + (ys[:, None] - centre[1]) ** 2 <= radius**2
+        frame[mask] = (alpha * rgb + (1 - alpha) * frame[mask]).astype(np.uint8)
+
+    def close(self) -> None:
+        if getattr(self, "_point_env", None) is not None:
+            self._point_env.close()
+            self._point_env = None
+        super().close()

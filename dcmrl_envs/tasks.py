@@ -1,0 +1,47 @@
+"""Tasks and task families shared by every dcmrl environment.
+
+A *task* is a frozen dataclass that holds what is hidden from the agent (a maze goal, a kitchen
+subtask order). A *family* is the ordered tuple of tasks an environment id stands for; an env
+draws one task from ``env.np_random`` on every reset, unless ``reset(options={"task_id": k})``
+pins one (the Meta-World task-sampling convention, with Gymnasium seeding).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Optional, Sequence
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MazeTask:
+    """A maze task: the point mass starts near ``start`` and must reach ``goal``.
+
+    Both are ``(x, y) = (row, column)`` points of the layout grid (the task files' frame).
+    """
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+
+
+def select_task_id(
+    np_random: np.random.Generator, tasks: Sequence[Any], options: Optional[Mapping[str, Any]]
+) -> int:
+    """The task of the next episode: ``options["task_id"]`` if given, else one drawn from ``np_random``.
+
+    Raises:
+        ValueError: ``task_id`` is not an integer in ``[0, len(tasks))``, or ``options`` has keys
+            this env does not know.
+    """
+    options = dict(options or {})
+    task_id = options.pop("task_id", None)
+    if options:
+        raise ValueError(f"unknown reset option(s) {sorted(options)}; the only option is 'task_id'")
+    if task_id is None:
+        return int(np_random.integers(len(tasks)))
+    if isinstance(task_id, (bool, np.bool_)) or not isinstance(task_id, (int, np.integer)):
+        raise ValueError(f"task_id must be an integer, got {task_id!r}")
+    if not 0 <= task_id < len(tasks):
+        raise ValueError(f"task_id {task_id} is out of range: this family has tasks 0..{len(tasks) - 1}")
+    return int(task_id)
