@@ -36,6 +36,7 @@ from dcmrl_envs.maze.layout import (
 from dcmrl_envs.tasks import MazeTask, select_task_id
 
 MAX_SPEED = 5.0  # PointEnv clips each velocity component to +-5 before every step
+OBS_SPEED_BOUND = 10.0  # bound of the velocity entries of the observation space
 START_NOISE = 0.1  # U(-0.1, 0.1) on each start coordinate
 VELOCITY_NOISE = 0.1  # N(0, 0.1) on each start velocity component
 
@@ -143,8 +144,9 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._h, self._w = self.layout.shape
         self._background: Optional[np.ndarray] = None
 
-        lo = np.array([-0.5, -0.5, -np.inf, -np.inf], dtype=np.float32)
-        hi = np.array([self._h - 0.5, self._w - 0.5, np.inf, np.inf], dtype=np.float32)
+        # Velocities are clipped to +-5 before each step; one step of full force adds ~0.24 more.
+        lo = np.array([-0.5, -0.5, -OBS_SPEED_BOUND, -OBS_SPEED_BOUND], dtype=np.float32)
+        hi = np.array([self._h - 0.5, self._w - 0.5, OBS_SPEED_BOUND, OBS_SPEED_BOUND], dtype=np.float32)
         if self.goal_observable:
             lo, hi = np.concatenate([lo, lo[:2]]), np.concatenate([hi, hi[:2]])
         self.observation_space = spaces.Box(lo, hi, dtype=np.float32)

@@ -1,0 +1,94 @@
+"""Steps/s of DCMRLMaze-train-v0 beside raw Gymnasium-Robotics PointMaze and raw ``mj_step``, in one run.
+
+All three run the same pre-drawn actions on the paper's layout, interleaved over several rounds
+(the machine is shared: the median of the rounds is reported, and the ratios are what matters).
+
+    python benchmarks/bench_maze_env.py --steps 20000 --rounds 5 --out runs/bench
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+from typing import Callable
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+import dcmrl_envs  # noqa: F401  (registers the ids)
+from dcmrl_envs.maze.layout import paper_layout
+
+
+def time_env(env: gym.Env, actions: np.ndarray) -> float:
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    return len(actions) / (time.perf_counter() - t0)
+
+
+def time_mj_step(model: mujoco.MjModel, data: mujoco.MjData, actions: np.ndarray) -> float:
+    mujoco.mj_resetData(model, data)
+    t0 = time.perf_counter()
+    for a in actions:
+        data.ctrl[:] = a
+        mujoco.mj_step(model, data)
+    return len(actions) / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=20000, help="steps per measurement (default 20000)")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds; the median is reported (default 5)")
+    parser.add_argument("--out", default="runs/bench", help="folder for bench_maze_env.json (default runs/bench)")
+    args = parser.parse_args(argv)
+
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(args.steps, 2)).astype(np.float32)
+    ours = gym.make("DCMRLMaze-train-v0")
+    raw = gym.make("PointMaze_UMaze-v3", maze_map=paper_layout().tolist(), continuing_task=True)
+    model, data = raw.unwrapped.model, raw.unwrapped.data
+    cases: dict[str, Callable[[], float]] = {
+        "DCMRLMaze-train-v0 (gym.make)": lambda: time_env(ours, actions),
+        "PointMaze raw (gym.make, same map)": lambda: time_env(raw, actions),
+        "mujoco.mj_step (same model)": lambda: time_mj_step(model, data, actions),
+    }
+    for fn in cases.values():  # warm-up
+        fn()
+    samples: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(args.rounds):
+        for name, fn in cases.items():
+            samples[name].append(fn())
+    median = {name: statistics.median(v) for name, v in samples.items()}
+    ref = median["PointMaze raw (gym.make, same map)"]
+
+    print(f"{'case':<38} {'steps/s':>10} {'vs raw PointMaze':>17}")
+    for name, v in median.items():
+        print(f"{name:<38} {v:>10.0f} {v / ref:>16.2f}x")
+    ratio = median["DCMRLMaze-train-v0 (gym.make)"] / ref
+    print(f"\nDCMRLMaze / raw PointMaze = {ratio:.2f}x (goal >= 0.90x)")
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = {
+        "steps": args.steps,
+        "rounds": args.rounds,
+        "machine": {"platform": platform.platform(), "processor": platform.processor(), "python": platform.python_version()},
+        "median_steps_per_s": median,
+        "samples_steps_per_s": samples,
+        "ratio_ours_vs_raw_pointmaze": ratio,
+        "ratio_ours_vs_mj_step": median["DCMRLMaze-train-v0 (gym.make)"] / median["mujoco.mj_step (same model)"],
+    }
+    (out / "bench_maze_env.json").write_text(json.dumps(result, indent=2))
+    print(f"wrote {out / 'bench_maze_env.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
