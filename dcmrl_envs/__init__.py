@@ -9,11 +9,11 @@ Importing the package registers every env id::
 ``gym.make("dcmrl_envs:DCMRLMaze-train-v0")`` imports it for you.
 """
 
-from dcmrl_envs.registration import MAZE_IDS, register_envs
-from dcmrl_envs.tasks import MazeTask
+from dcmrl_envs.registration import KITCHEN_IDS, MAZE_IDS, register_envs
+from dcmrl_envs.tasks import KitchenTask, MazeTask
 
 __version__ = "0.1.0"
 
 register_envs()
 
-__all__ = ["MAZE_IDS", "MazeTask", "register_envs", "__version__"]
+__all__ = ["KITCHEN_IDS", "MAZE_IDS", "KitchenTask", "MazeTask", "register_envs", "__version__"]

@@ -18,6 +18,15 @@ MAZE_IDS: dict[str, str] = {
     "DCMRLMaze-bottom-target-v0": "bottom-target",
 }
 
+KITCHEN_ENTRY_POINT = "dcmrl_envs.kitchen.env:DCMRLKitchenEnv"
+KITCHEN_MAX_EPISODE_STEPS = 280
+
+#: env id -> kitchen family
+KITCHEN_IDS: dict[str, str] = {
+    "DCMRLKitchen-train-v0": "train",
+    "DCMRLKitchen-target-v0": "target",
+}
+
 
 def register_envs() -> None:
     """Register every dcmrl env id with Gymnasium (idempotent)."""
@@ -27,5 +36,13 @@ def register_envs() -> None:
                 id=env_id,
                 entry_point=MAZE_ENTRY_POINT,
                 max_episode_steps=MAZE_MAX_EPISODE_STEPS,
+                kwargs={"family": family},
+            )
+    for env_id, family in KITCHEN_IDS.items():
+        if env_id not in registry:
+            register(
+                id=env_id,
+                entry_point=KITCHEN_ENTRY_POINT,
+                max_episode_steps=KITCHEN_MAX_EPISODE_STEPS,
                 kwargs={"family": family},
             )

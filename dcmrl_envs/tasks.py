@@ -25,6 +25,49 @@ class MazeTask:
     goal: tuple[float, float]
 
 
+#: The seven Franka-kitchen subtasks, in the order of the task files (``kitchen_tasks.json``).
+KITCHEN_SUBTASKS: tuple[str, ...] = (
+    "bottom burner",
+    "top burner",
+    "light switch",
+    "slide cabinet",
+    "hinge cabinet",
+    "microwave",
+    "kettle",
+)
+
+
+@dataclass(frozen=True)
+class KitchenTask:
+    """A kitchen task: distinct subtasks to complete in this order (credit is given only in order).
+
+    ``subtasks`` may be any sequence of names from :data:`KITCHEN_SUBTASKS`; it is stored as a tuple.
+    The paper's tasks have four subtasks each.
+
+    Raises:
+        ValueError: an unknown subtask name, a repeated subtask, or no subtask at all.
+    """
+
+    subtasks: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        if isinstance(self.subtasks, str):
+            raise ValueError(
+                f"subtasks must be a sequence of subtask names, got the string {self.subtasks!r}; "
+                f"allowed names: {list(KITCHEN_SUBTASKS)}"
+            )
+        subtasks = tuple(self.subtasks)
+        if not subtasks:
+            raise ValueError(f"a kitchen task needs at least one subtask; allowed names: {list(KITCHEN_SUBTASKS)}")
+        unknown = [s for s in subtasks if s not in KITCHEN_SUBTASKS]
+        if unknown:
+            raise ValueError(f"unknown kitchen subtask(s) {unknown}; allowed names: {list(KITCHEN_SUBTASKS)}")
+        repeated = sorted({s for s in subtasks if subtasks.count(s) > 1})
+        if repeated:
+            raise ValueError(f"kitchen task {list(subtasks)} repeats subtask(s) {repeated}; each may appear once")
+        object.__setattr__(self, "subtasks", subtasks)
+
+
 def select_task_id(
     np_random: np.random.Generator, tasks: Sequence[Any], options: Optional[Mapping[str, Any]]
 ) -> int:
