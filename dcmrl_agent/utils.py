@@ -1,0 +1,77 @@
+"""Small helpers shared by the agent's modules: devices, threads, CSV logs."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from typing import Any, Iterable, Mapping, Sequence
+
+import torch
+
+from dcmrl_agent.checkpoint import atomic_write_bytes
+
+
+def resolve_device(device: str | torch.device = "auto") -> torch.device:
+    """``"auto"`` -> CUDA when available, else CPU; anything else is passed to ``torch.device``.
+
+    Raises:
+        ValueError: CUDA was asked for but is not available.
+    """
+    if isinstance(device, torch.device):
+        return device
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} was requested but CUDA is not available; use --device cpu or auto")
+    return dev
+
+
+class CSVLog:
+    """An append-only CSV file with a fixed header (``progress.csv``, ``episodes.csv``).
+
+    Args:
+        path: the file.
+        fieldnames: the columns.
+        truncate_after: on an existing file, keep only rows whose ``key`` column is <= this value
+            (the rows a resumed run has not yet re-done); ``None`` starts a new file.
+        key: the column ``truncate_after`` compares.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        fieldnames: Sequence[str],
+        truncate_after: float | None = None,
+        key: str = "step",
+    ) -> None:
+        self.path = os.fspath(path)
+        self.fieldnames = list(fieldnames)
+        rows: list[dict[str, Any]] = []
+        if truncate_after is not None and os.path.isfile(self.path):
+            with open(self.path, newline="", encoding="utf-8") as f:
+                rows = [r for r in csv.DictReader(f) if r.get(key) not in (None, "") and float(r[key]) <= truncate_after]
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=self.fieldnames, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+        atomic_write_bytes(self.path, buffer.getvalue().encode())
+
+    def write(self, row: Mapping[str, Any]) -> None:
+        """Append one row (missing columns are left empty) and flush it to disk."""
+        with open(self.path, "a", newline="", encoding="utf-8") as f:
+            csv.DictWriter(f, fieldnames=self.fieldnames, extrasaction="ignore").writerow(dict(row))
+
+    def write_many(self, rows: Iterable[Mapping[str, Any]]) -> None:
+        """Append several rows."""
+        with open(self.path, "a", newline="", encoding="utf-8") as f:
+            w = csv.DictWriter(f, fieldnames=self.fieldnames, extrasaction="ignore")
+            for row in rows:
+                w.writerow(dict(row))
+
+
+def read_csv(path: str | os.PathLike[str]) -> list[dict[str, str]]:
+    """All rows of a CSV file as dicts of strings."""
+    with open(os.fspath(path), newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
