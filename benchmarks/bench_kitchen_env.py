@@ -1,0 +1,91 @@
+"""Steps/s of DCMRLKitchen-train-v0 beside raw Gymnasium-Robotics FrankaKitchen-v1, in one run.
+
+Both run the same pre-drawn random actions through ``gym.make`` (same wrappers), interleaved over
+several rounds (the machine is shared: the median of the rounds is reported; the ratio is what
+matters). Goal: ours >= 0.9x raw.
+
+    python benchmarks/bench_kitchen_env.py --steps 2000 --rounds 5 --out runs/bench
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+from typing import Callable
+
+import gymnasium as gym
+import gymnasium_robotics
+import numpy as np
+
+import dcmrl_envs  # noqa: F401  (registers the ids)
+
+OURS = "DCMRLKitchen-train-v0 (gym.make)"
+RAW = "FrankaKitchen-v1 raw (gym.make)"
+
+
+def time_env(env: gym.Env, actions: np.ndarray) -> float:
+    """Steps/s of ``env`` over ``actions`` (resetting on episode end, reset time included)."""
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    return len(actions) / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=2000, help="steps per measurement (default 2000)")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds; the median is reported (default 5)")
+    parser.add_argument("--out", default="runs/bench", help="folder for bench_kitchen_env.json (default runs/bench)")
+    args = parser.parse_args(argv)
+
+    gym.register_envs(gymnasium_robotics)
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(args.steps, 9)).astype(np.float32)
+    ours = gym.make("DCMRLKitchen-train-v0")
+    raw = gym.make("FrankaKitchen-v1")
+    cases: dict[str, Callable[[], float]] = {
+        OURS: lambda: time_env(ours, actions),
+        RAW: lambda: time_env(raw, actions.astype(np.float64)),
+    }
+    for fn in cases.values():  # warm-up
+        fn()
+    samples: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(args.rounds):
+        for name, fn in cases.items():
+            samples[name].append(fn())
+    median = {name: statistics.median(v) for name, v in samples.items()}
+    ratio = median[OURS] / median[RAW]
+    per_round = [a / b for a, b in zip(samples[OURS], samples[RAW])]
+
+    print(f"{'case':<36} {'steps/s':>9} {'vs raw':>8}")
+    for name, v in median.items():
+        print(f"{name:<36} {v:>9.0f} {v / median[RAW]:>7.2f}x")
+    print(f"\nDCMRLKitchen / raw FrankaKitchen = {ratio:.3f}x (goal >= 0.90x); per round: "
+          + ", ".join(f"{r:.3f}" for r in per_round))
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = {
+        "steps": args.steps,
+        "rounds": args.rounds,
+        "machine": {"platform": platform.platform(), "processor": platform.processor(), "python": platform.python_version()},
+        "median_steps_per_s": median,
+        "samples_steps_per_s": samples,
+        "ratio_ours_vs_raw": ratio,
+        "ratio_per_round": per_round,
+    }
+    (out / "bench_kitchen_env.json").write_text(json.dumps(result, indent=2))
+    print(f"wrote {out / 'bench_kitchen_env.json'}")
+    ours.close()
+    raw.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
