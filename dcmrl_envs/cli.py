@@ -1,5 +1,7 @@
 """``dcmrl-datasets``: the command line of dcmrl_envs (task pictures, the demo, dataset generators).
 
+The dataset subcommands (``maze``, ``check``, ``plot``) live in :mod:`dcmrl_envs.datasets.cli`.
+
 Every subcommand lives in a function ``cmd_<name>(args) -> int`` registered in :func:`build_parser`;
 :func:`main` takes ``argv`` so tests call it in-process.
 """
@@ -10,20 +12,12 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional
 
+from dcmrl_envs.argtypes import positive_int
 from dcmrl_envs.registration import MAZE_IDS
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 # ---------------------------------------------------------------------------------------------- plot-tasks
@@ -69,7 +63,6 @@ def run_controlled_episode(env_id: str, task_id: int, seed: int):
 def cmd_demo(args: argparse.Namespace) -> int:
     """Build every maze env, drive one episode per family to a goal, save the task-family picture."""
     import gymnasium as gym
-    import numpy as np
 
     from dcmrl_envs.maze.layout import paper_layout
     from dcmrl_envs.maze.plot import plot_families, pyplot
@@ -129,7 +122,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(
         prog="dcmrl-datasets",
-        description="dcmrl environments: task-family pictures, a demo, and offline dataset generators.",
+        description=(
+            "dcmrl environments: task-family pictures, a demo, and the offline dataset generators "
+            "(Minari datasets under MINARI_DATASETS_PATH, default ~/.minari/datasets)."
+        ),
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -147,8 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="families to draw, each in its own colour (default: train target)",
     )
     p.add_argument("--out", required=True, help="output PNG file")
-    p.add_argument("--dpi", type=_positive_int, default=120, help="resolution (default: 120)")
+    p.add_argument("--dpi", type=positive_int, default=120, help="resolution (default: 120)")
     p.set_defaults(func=cmd_plot_tasks)
+
+    from dcmrl_envs.datasets.cli import add_dataset_commands
+
+    add_dataset_commands(sub)
     return parser
 
 

@@ -69,9 +69,14 @@ class KitchenTask:
 
 
 def select_task_id(
-    np_random: np.random.Generator, tasks: Sequence[Any], options: Optional[Mapping[str, Any]]
+    np_random: np.random.Generator,
+    tasks: Sequence[Any],
+    options: Optional[Mapping[str, Any]],
+    other_options: Sequence[str] = (),
 ) -> int:
     """The task of the next episode: ``options["task_id"]`` if given, else one drawn from ``np_random``.
+
+    ``other_options`` names the env's other reset options, for the error message only.
 
     Raises:
         ValueError: ``task_id`` is not an integer in ``[0, len(tasks))``, or ``options`` has keys
@@ -80,7 +85,8 @@ def select_task_id(
     options = dict(options or {})
     task_id = options.pop("task_id", None)
     if options:
-        raise ValueError(f"unknown reset option(s) {sorted(options)}; the only option is 'task_id'")
+        known = ", ".join(repr(k) for k in ("task_id", *other_options))
+        raise ValueError(f"unknown reset option(s) {sorted(options)}; known options: {known}")
     if task_id is None:
         return int(np_random.integers(len(tasks)))
     if isinstance(task_id, (bool, np.bool_)) or not isinstance(task_id, (int, np.integer)):

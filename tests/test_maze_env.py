@@ -111,6 +111,20 @@ def test_tasks_are_frozen_dataclasses_and_task_id_pins_the_task():
     assert 0 <= info["task_id"] < len(tasks)
 
 
+def test_reset_with_a_custom_task():
+    env = gym.make("DCMRLMaze-train-v0")
+    task = MazeTask(start=(1.0, 1.0), goal=(20.0, 20.0))
+    obs, info = env.reset(seed=0, options={"task": task})
+    assert info["task_id"] == -1 and env.unwrapped.task == task
+    assert abs(obs[0] - 1.0) <= 0.1 and abs(obs[1] - 1.0) <= 0.1
+    with pytest.raises(ValueError, match="wall"):
+        env.reset(options={"task": MazeTask(start=(1.0, 1.0), goal=(10.0, 7.0))})
+    with pytest.raises(ValueError, match="cannot be combined"):
+        env.reset(options={"task": task, "task_id": 0})
+    with pytest.raises(ValueError, match="must be a MazeTask"):
+        env.reset(options={"task": (1, 1)})
+
+
 def test_sampled_tasks_cover_the_family_from_env_np_random():
     env = gym.make("DCMRLMaze-train-v0")
     env.reset(seed=0)

@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from os import path
-from typing import Any, Optional, Sequence, SupportsFloat, Union
+from typing import Any, Optional, SupportsFloat
 
 import gymnasium as gym
 import mujoco
@@ -48,10 +49,9 @@ _AGENT_RGB = np.array([40, 90, 220], dtype=np.uint8)
 
 def _build_point_env(layout: np.ndarray):
     """Build Gymnasium-Robotics' point-mass model on ``layout``; leave no temporary file behind."""
+    import gymnasium_robotics.envs.maze.point as point_module
     from gymnasium_robotics.envs.maze.maze_v4 import Maze
     from gymnasium_robotics.envs.maze.point import PointEnv
-
-    import gymnasium_robotics.envs.maze.point as point_module
 
     agent_xml = path.join(path.dirname(point_module.__file__), "../assets/point/point.xml")
     _, xml_path = Maze.make_maze(agent_xml, layout.tolist(), maze_size_scaling=1, maze_height=0.4)
@@ -198,6 +198,11 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         start_point = self._check_point(start_point, "start")
         return tuple(MazeTask(start=start_point, goal=self._check_point(g, f"goal {k}")) for k, g in enumerate(goal_list))
 
+    def _check_task(self, task: Any) -> MazeTask:
+        if not isinstance(task, MazeTask):
+            raise ValueError(f"reset option 'task' must be a MazeTask(start, goal), got {task!r}")
+        return MazeTask(start=self._check_point(task.start, "start"), goal=self._check_point(task.goal, "goal"))
+
     # ------------------------------------------------------------------ Gymnasium API
     def _obs(self) -> np.ndarray:
         qpos, qvel = self.data.qpos, self.data.qvel
@@ -220,9 +225,23 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode of a task drawn from ``self.np_random``.
+
+        Options:
+            task_id: run this task of the family instead of drawing one.
+            task: run a :class:`MazeTask` outside the family (its start and goal must be free
+                cells; ``info["task_id"]`` is then -1). Used by the dataset generator.
+        """
         super().reset(seed=seed)
-        self.task_id = select_task_id(self.np_random, self.tasks, options)
-        self.task = self.tasks[self.task_id]
+        options = dict(options or {})
+        custom = options.pop("task", None)
+        if custom is None:
+            self.task_id = select_task_id(self.np_random, self.tasks, options, other_options=("task",))
+            self.task = self.tasks[self.task_id]
+        else:
+            if options:
+                raise ValueError(f"reset option 'task' cannot be combined with {sorted(options)}")
+            self.task_id, self.task = -1, self._check_task(custom)
         rng = self.np_random
         sx, sy = self.task.start
         x, y = sx + rng.uniform(-START_NOISE, START_NOISE), sy + rng.uniform(-START_NOISE, START_NOISE)

@@ -12,8 +12,9 @@ Coordinates ("task frame", the frame of the paper's task lists and of every dcmr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from importlib import resources
-from typing import Sequence, Union
+from typing import Union
 
 import numpy as np
 from scipy.signal import convolve2d

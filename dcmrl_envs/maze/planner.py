@@ -9,7 +9,7 @@ re-plans for free when noise pushes it into another cell (like D4RL's Q-iteratio
 from __future__ import annotations
 
 from collections import deque
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

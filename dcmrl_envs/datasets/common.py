@@ -1,0 +1,229 @@
+"""What every dcmrl dataset generator shares: parallel, seed-per-episode generation and atomic Minari writes.
+
+Generators describe one episode as a :class:`Episode` (whole arrays, built without Minari's
+``DataCollector``, so writing needs only ``minari[hdf5]``, not jax) and let
+:func:`generate_episodes` run them in worker processes; :func:`write_minari_dataset` writes the
+result into a temporary folder and moves it into ``MINARI_DATASETS_PATH`` only when complete.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import itertools
+import multiprocessing as mp
+import os
+import shutil
+import uuid
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+#: prefix of the temporary folders inside the datasets root (removed on success or error)
+TMP_PREFIX = ".dcmrl-tmp-"
+
+
+@dataclass
+class Episode:
+    """One episode as whole arrays (Minari's layout: one more observation than actions)."""
+
+    observations: np.ndarray  # (T + 1, obs_dim)
+    actions: np.ndarray  # (T, act_dim)
+    terminations: np.ndarray  # (T,) bool
+    truncations: np.ndarray  # (T,) bool
+    metadata: dict[str, Any] = field(default_factory=dict)  # per-episode facts, stored as episode attributes
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def episode_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of episode ``index``: a function of ``(seed, index)`` only, whatever the worker."""
+    return np.random.default_rng([int(seed), int(index)])
+
+
+def datasets_root() -> Path:
+    """Minari's datasets folder: ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``."""
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    return Path(get_dataset_path())
+
+
+def dataset_exists(dataset_id: str) -> bool:
+    return (datasets_root() / dataset_id).exists()
+
+
+def check_dataset_id(dataset_id: str) -> str:
+    """Validate a Minari id of the form ``[namespace/]name-vN``."""
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    try:
+        parse_dataset_id(dataset_id)  # raises on a missing version suffix too
+    except Exception as err:  # minari raises several types for malformed ids
+        raise ValueError(f"malformed dataset id {dataset_id!r}: expected [namespace/]name-vN, e.g. dcmrl/maze-planner-v0") from err
+    return dataset_id
+
+
+def _worker_init(build: Callable[[], Any]) -> None:
+    global _WORKER_STATE  # one per worker process, built once by its initializer
+    _WORKER_STATE = build()
+
+
+_WORKER_STATE: Any = None
+
+
+def _worker_run(args: tuple[Callable[[Any, int], Optional[Episode]], int]) -> tuple[int, Optional[Episode]]:
+    make_episode, index = args
+    return index, make_episode(_WORKER_STATE, index)
+
+
+def generate_episodes(
+    build: Callable[[], Any],
+    make_episode: Callable[[Any, int], Optional[Episode]],
+    indices: Iterable[int],
+    workers: int = 1,
+) -> Iterator[tuple[int, Optional[Episode]]]:
+    """Yield ``(index, episode)`` for every index, in index order; ``indices`` may be endless.
+
+    ``build()`` makes the per-process state (an env, say) once; ``make_episode(state, index)`` must
+    draw all its randomness from :func:`episode_rng` so that the result does not depend on the
+    number of workers. It may return ``None`` to drop an episode (too short, say). Both must be
+    picklable (module-level functions or ``functools.partial`` of them). With several workers, one
+    process pool serves the whole iteration and a bounded window of episodes is in flight; closing
+    the iterator early cancels the rest.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if workers == 1:
+        state = build()
+        for i in indices:
+            yield i, make_episode(state, i)
+        return
+    ctx = mp.get_context("spawn")
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(build,))
+    pending: collections.deque = collections.deque()
+    source = iter(indices)
+    try:
+        for i in itertools.islice(source, 16 * workers):
+            pending.append(pool.submit(_worker_run, (make_episode, i)))
+        while pending:
+            yield pending.popleft().result()
+            for i in itertools.islice(source, 1):
+                pending.append(pool.submit(_worker_run, (make_episode, i)))
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+@contextlib.contextmanager
+def _datasets_path(path: Path) -> Iterator[None]:
+    """Point Minari at ``path`` for the duration of the block (Minari reads the variable each call)."""
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def write_minari_dataset(
+    dataset_id: str,
+    episodes: Sequence[Episode],
+    *,
+    env_id: str,
+    eval_env_id: Optional[str],
+    description: str,
+    algorithm_name: str,
+    code_permalink: str,
+    dcmrl_metadata: dict[str, Any],
+    overwrite: bool = False,
+) -> Path:
+    """Write ``episodes`` as the Minari dataset ``dataset_id``, atomically.
+
+    The dataset is built in a temporary folder inside the datasets root and renamed into place once
+    complete, so an interrupted write leaves no half-written dataset; an existing dataset is
+    replaced only with ``overwrite=True`` (and only after the new one is complete).
+
+    Returns:
+        the dataset's folder.
+
+    Raises:
+        FileExistsError: the dataset exists and ``overwrite`` is False.
+        ValueError: no episodes, or a malformed id.
+    """
+    import minari
+    from minari.data_collector import EpisodeBuffer
+
+    check_dataset_id(dataset_id)
+    if not episodes:
+        raise ValueError("no episodes to write")
+    root = datasets_root()
+    final = root / dataset_id
+    if final.exists() and not overwrite:
+        raise FileExistsError(f"dataset {dataset_id!r} already exists at {final}; pass --overwrite to replace it")
+    remove_stale_tmp_dirs()
+    tmp_root = root / f"{TMP_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp_root.mkdir(parents=True)
+    try:
+        buffers = [
+            EpisodeBuffer(
+                id=k,
+                observations=ep.observations,
+                actions=ep.actions,
+                rewards=np.zeros(len(ep), dtype=np.float64),
+                terminations=ep.terminations,
+                truncations=ep.truncations,
+                infos={},
+            )
+            for k, ep in enumerate(episodes)
+        ]
+        with _datasets_path(tmp_root), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r"`author_email` is set to None")
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id,
+                buffers,
+                env=env_id,
+                eval_env=eval_env_id,
+                algorithm_name=algorithm_name,
+                author="dcmrl contributors",
+                code_permalink=code_permalink,
+                description=description,
+            )
+            dataset.storage.update_episode_metadata([ep.metadata for ep in episodes], list(range(len(episodes))))
+            dataset.storage.update_metadata({"dcmrl": dcmrl_metadata})
+        final.parent.mkdir(parents=True, exist_ok=True)
+        namespace_file = tmp_root / Path(dataset_id).parent / "namespace_metadata.json"
+        if namespace_file.exists() and not (final.parent / "namespace_metadata.json").exists():
+            shutil.copy2(namespace_file, final.parent / "namespace_metadata.json")
+        if final.exists():  # overwrite: move the old one aside first, drop it once the new one is in place
+            old = tmp_root / "old"
+            os.replace(final, old)
+        os.replace(tmp_root / dataset_id, final)
+    finally:
+        shutil.rmtree(tmp_root, ignore_errors=True)
+    return final
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_tmp_dirs() -> None:
+    """Remove temporary folders that a killed generator (its process gone) left in the datasets root."""
+    for path in datasets_root().glob(f"{TMP_PREFIX}*"):
+        pid = path.name[len(TMP_PREFIX) :].split("-")[0]
+        if pid.isdigit() and not _pid_alive(int(pid)):
+            shutil.rmtree(path, ignore_errors=True)
