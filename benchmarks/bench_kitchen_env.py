@@ -14,8 +14,8 @@ import json
 import platform
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import gymnasium as gym
 import gymnasium_robotics
@@ -66,15 +66,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'case':<36} {'steps/s':>9} {'vs raw':>8}")
     for name, v in median.items():
         print(f"{name:<36} {v:>9.0f} {v / median[RAW]:>7.2f}x")
-    print(f"\nDCMRLKitchen / raw FrankaKitchen = {ratio:.3f}x (goal >= 0.90x); per round: "
-          + ", ".join(f"{r:.3f}" for r in per_round))
+    print(
+        f"\nDCMRLKitchen / raw FrankaKitchen = {ratio:.3f}x (goal >= 0.90x); per round: "
+        + ", ".join(f"{r:.3f}" for r in per_round)
+    )
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = {
         "steps": args.steps,
         "rounds": args.rounds,
-        "machine": {"platform": platform.platform(), "processor": platform.processor(), "python": platform.python_version()},
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "python": platform.python_version(),
+        },
         "median_steps_per_s": median,
         "samples_steps_per_s": samples,
         "ratio_ours_vs_raw": ratio,

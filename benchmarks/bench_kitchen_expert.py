@@ -24,7 +24,9 @@ from dcmrl_envs.kitchen.expert import ExpertConfig, KitchenExpert
 from dcmrl_envs.tasks import KITCHEN_SUBTASKS
 
 
-def run_episode(env: DCMRLKitchenEnv, task_id: int, seed: int, noise: float, max_steps: int, config: ExpertConfig) -> dict:
+def run_episode(
+    env: DCMRLKitchenEnv, task_id: int, seed: int, noise: float, max_steps: int, config: ExpertConfig
+) -> dict:
     """One expert episode on the env's task ``task_id``; ordered credit through the env's own reward."""
     env.reset(seed=seed, options={"task_id": task_id})
     subtasks = env.task.subtasks
@@ -47,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--chains", type=int, default=50, help="chained four-subtask episodes (default 50)")
     parser.add_argument("--noise", type=float, default=0.1, help="std of the Gaussian action noise (default 0.1)")
     parser.add_argument("--max-steps", type=int, default=1200, help="step cap of a chained episode (default 1200)")
-    parser.add_argument("--no-randomize", action="store_true", help="switch off start-pose/waypoint/speed randomisation")
+    parser.add_argument(
+        "--no-randomize", action="store_true", help="switch off start-pose/waypoint/speed randomisation"
+    )
     parser.add_argument("--out", default="runs/bench", help="folder for bench_kitchen_expert.json (default runs/bench)")
     args = parser.parse_args(argv)
 
@@ -72,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
 
     env.close()
     order_rng = np.random.default_rng(12345)
-    orders = [[KITCHEN_SUBTASKS[i] for i in order_rng.permutation(len(KITCHEN_SUBTASKS))[:4]] for _ in range(args.chains)]
+    orders = [
+        [KITCHEN_SUBTASKS[i] for i in order_rng.permutation(len(KITCHEN_SUBTASKS))[:4]] for _ in range(args.chains)
+    ]
     chains = []
     if orders:
         env = DCMRLKitchenEnv(tasks=orders)

@@ -17,7 +17,8 @@ is part of it.
 from __future__ import annotations
 
 import os
-from typing import Any, Optional, Sequence, SupportsFloat
+from collections.abc import Sequence
+from typing import Any, Optional, SupportsFloat
 
 import gymnasium as gym
 import mujoco
@@ -141,9 +142,7 @@ class DCMRLKitchenEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             object_noise_ratio=object_noise_ratio,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         if render_mode is not None and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
             # no display: MuJoCo's default (GLFW) cannot open a window, EGL renders offscreen
             os.environ["MUJOCO_GL"] = "egl"

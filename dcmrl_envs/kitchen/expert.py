@@ -28,8 +28,9 @@ the explicit ``rng`` given to the expert; action noise too. Nothing uses a globa
 
 from __future__ import annotations
 
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Generator, Optional, Sequence, Union
+from typing import Any, Optional, Union
 
 import mujoco
 import numpy as np
@@ -113,7 +114,7 @@ class ExpertConfig:
     hold_range: tuple[int, int] = (0, 4)
 
     @staticmethod
-    def deterministic() -> "ExpertConfig":
+    def deterministic() -> ExpertConfig:
         """The same controller with every randomisation switched off."""
         return ExpertConfig(start_pose_std=0.0, waypoint_std=0.0, speed_range=(1.0, 1.0), hold_range=(0, 0))
 
@@ -141,8 +142,7 @@ class KitchenExpert:
     subtasks whose script saw its completion.
 
     Args:
-        env: the unwrapped :class:`~dcmrl_envs.kitchen.env.DCMRLKitchenEnv` (or any env with
-            FrankaKitchen's ``model``/``data``).
+        env: the unwrapped :class:`~dcmrl_envs.kitchen.env.DCMRLKitchenEnv` (``env.unwrapped``).
         subtasks: subtask names in order, a :class:`~dcmrl_envs.tasks.KitchenTask`, or ``None`` for
             the env's current task.
         rng: the generator every random choice of the expert comes from (randomisation and noise).
@@ -179,18 +179,18 @@ class KitchenExpert:
 
         m = self.model
         self._ee = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "end_effector")
-        self._dt = float(m.opt.timestep) * 40 if not hasattr(env, "dt") else float(env.dt)
+        self._dt = float(env.dt)
         self._kp = m.actuator_gainprm[:N_ARM, 0].copy()
         self._joint_damping = m.dof_damping[:N_ARM].copy()
         self._qlo = m.jnt_range[:N_ARM, 0].copy()
         self._qhi = m.jnt_range[:N_ARM, 1].copy()
-        if hasattr(env, "kitchen"):  # FrankaKitchen's own position bounds (joint 6 >= 0)
-            bounds = env.kitchen.robot_env.robot_pos_bound[:N_ARM]
-            self._qlo = np.maximum(self._qlo, bounds[:, 0])
-            self._qhi = np.minimum(self._qhi, bounds[:, 1])
+        # FrankaKitchen clips servo targets to its own position bounds too (joint 6 >= 0)
+        bounds = env.kitchen.robot_env.robot_pos_bound[:N_ARM]
+        self._qlo = np.maximum(self._qlo, bounds[:, 0])
+        self._qhi = np.minimum(self._qhi, bounds[:, 1])
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
-        self._q_home = np.array(env.kitchen.robot_env.init_qpos[:N_ARM]) if hasattr(env, "kitchen") else self.data.qpos[:N_ARM].copy()
+        self._q_home = np.array(env.kitchen.robot_env.init_qpos[:N_ARM], dtype=np.float64)
         # the null-space rest posture: the reset posture, moved inside the joint limits' bands
         band = 3.0 * self.config.limit_margin
         self._q_rest = np.clip(self._q_home, self._qlo + band, self._qhi - band)
@@ -285,7 +285,9 @@ class KitchenExpert:
             dq = np.zeros(N_ARM)
             dq[free] = sub + null
             nxt = q + dq * self._dt
-            bad = free & (((nxt < self._qlo + cfg.limit_margin) & (dq < 0)) | ((nxt > self._qhi - cfg.limit_margin) & (dq > 0)))
+            bad = free & (
+                ((nxt < self._qlo + cfg.limit_margin) & (dq < 0)) | ((nxt > self._qhi - cfg.limit_margin) & (dq > 0))
+            )
             if not bad.any():
                 break
             free &= ~bad
@@ -333,7 +335,9 @@ class KitchenExpert:
             yield _Command(grip=grip, pos=pos, rot=rot, speed=speed)
         return until() if until is not None else False
 
-    def _hold(self, grip: float, steps: int, pos: Optional[np.ndarray] = None, rot: Optional[np.ndarray] = None) -> Script:
+    def _hold(
+        self, grip: float, steps: int, pos: Optional[np.ndarray] = None, rot: Optional[np.ndarray] = None
+    ) -> Script:
         """Keep the hand where it is (or at ``pos``) for ``steps`` steps, e.g. to open or close the fingers."""
         pos = self.ee_pos() if pos is None else pos
         rot = self.ee_rot() if rot is None else rot
@@ -350,7 +354,9 @@ class KitchenExpert:
             yield _Command(grip=grip, qpos=target)
         return False
 
-    def _retreat(self, back: float = 0.12, up: float = 0.0, grip: float = OPEN, rot: Optional[np.ndarray] = None) -> Script:
+    def _retreat(
+        self, back: float = 0.12, up: float = 0.0, grip: float = OPEN, rot: Optional[np.ndarray] = None
+    ) -> Script:
         """Back the hand out along -y (towards the robot), keeping its orientation."""
         p = self.ee_pos()
         rot = self.ee_rot() if rot is None else rot
@@ -378,15 +384,10 @@ class KitchenExpert:
             if k > 0:
                 yield from self._home(OPEN)
             start = self.steps
-            script = scripts[name]()
-            finished = False
-            for cmd in script:
+            for cmd in scripts[name]():
                 yield cmd
                 if self.steps - start > self.max_steps_per_subtask:
-                    break
-            else:
-                finished = True
-            del finished
+                    break  # give up on this one, go on with the next
             if subtask_complete(self.data.qpos, name):
                 self.succeeded.append(name)
         self.subtask_index = len(self.subtasks)
@@ -404,7 +405,15 @@ class KitchenExpert:
         yield from self._move(base + np.array([0.0, -0.12, 0.0]), None, CLOSE, tol=0.02, max_steps=50)
         yield from self._move(base, None, CLOSE, tol=0.01, max_steps=30)
         for _ in range(3):
-            yield from self._move(base + np.array([-0.17, 0.0, 0.0]), None, CLOSE, tol=0.01, max_steps=40, speed=0.7, until=lambda: subtask_distance(self.data.qpos, "light switch") < 0.2)
+            yield from self._move(
+                base + np.array([-0.17, 0.0, 0.0]),
+                None,
+                CLOSE,
+                tol=0.01,
+                max_steps=40,
+                speed=0.7,
+                until=lambda: subtask_distance(self.data.qpos, "light switch") < 0.2,
+            )
             if done():
                 break
             yield from self._move(base + np.array([0.0, -0.06, 0.0]), None, CLOSE, tol=0.02, max_steps=20)
@@ -420,7 +429,15 @@ class KitchenExpert:
         yield from self._move(base + np.array([0.0, -0.12, 0.0]), None, CLOSE, tol=0.02, max_steps=60)
         yield from self._move(base, None, CLOSE, tol=0.01, max_steps=30)
         for _ in range(3):
-            yield from self._move(base + np.array([0.4, 0.0, 0.0]), None, CLOSE, tol=0.01, max_steps=50, speed=0.8, until=lambda: self._qpos(19) > 0.25)
+            yield from self._move(
+                base + np.array([0.4, 0.0, 0.0]),
+                None,
+                CLOSE,
+                tol=0.01,
+                max_steps=50,
+                speed=0.8,
+                until=lambda: self._qpos(19) > 0.25,
+            )
             if done():
                 break
             p = self._site("slide_site") + np.array([-0.07, -0.02, 0.0])
@@ -469,7 +486,12 @@ class KitchenExpert:
         hinge = self.data.body(hinge_body).xpos.copy()
         for _attempt in range(3):
             handle = self._site(handle_site)
-            door_yaw = float(np.arctan2(self.data.body(hinge_body).xmat.reshape(3, 3)[1, 0], self.data.body(hinge_body).xmat.reshape(3, 3)[0, 0]))
+            door_yaw = float(
+                np.arctan2(
+                    self.data.body(hinge_body).xmat.reshape(3, 3)[1, 0],
+                    self.data.body(hinge_body).xmat.reshape(3, 3)[0, 0],
+                )
+            )
             point = rot_z(door_yaw) @ np.array([0.0, 1.0, 0.0])  # into the door, along its normal
             rot = rot_z(door_yaw if hand_yaw is None else hand_yaw) @ self._rot_home
             grasp = handle - grasp_back * point + self._jitter(0.5) * np.array([1.0, 1.0, 1.0])
@@ -510,7 +532,11 @@ class KitchenExpert:
 
     def _hinge_cabinet(self) -> Script:
         """Grasp the right hinge door's handle and pull it open along its arc."""
-        return (yield from self._door_pull("hinge_site2", "hingerightdoor", 21, 1.0, 1.3, 0.015, "hinge cabinet", yaw_follow=0.5))
+        return (
+            yield from self._door_pull(
+                "hinge_site2", "hingerightdoor", 21, 1.0, 1.3, 0.015, "hinge cabinet", yaw_follow=0.5
+            )
+        )
 
     def _kettle(self) -> Script:
         """Grasp the kettle handle with the hand rolled 90 degrees, carry it to the top-left burner."""

@@ -6,7 +6,7 @@ The orderings come from ``data/kitchen_tasks.json`` shipped with the package.
 from __future__ import annotations
 
 import json
-from functools import lru_cache
+from functools import cache, lru_cache
 from importlib import resources
 
 from dcmrl_envs.tasks import KITCHEN_SUBTASKS, KitchenTask
@@ -28,7 +28,7 @@ def family_names() -> list[str]:
     return list(FAMILY_KEYS)
 
 
-@lru_cache(maxsize=None)
+@cache
 def family_tasks(name: str) -> tuple[KitchenTask, ...]:
     """The tasks (subtask orderings) of a built-in kitchen family.
 
