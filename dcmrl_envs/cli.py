@@ -161,6 +161,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (ValueError, FileNotFoundError, FileExistsError) as err:
         print(f"dcmrl-datasets {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except ImportError as err:
+        print(
+            f"dcmrl-datasets {args.command}: error: a dependency is missing ({err}); "
+            "install the extras: pip install 'dcmrl[datasets]' (datasets) or 'dcmrl[viz]' (pictures)",
+            file=sys.stderr,
+        )
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -36,3 +36,18 @@ def test_help_lists_the_commands(capsys):
     assert exc.value.code == 0
     text = capsys.readouterr().out
     assert "demo" in text and "plot-tasks" in text
+
+
+def test_a_missing_extra_is_named(monkeypatch, capsys):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_minari(name, *args, **kwargs):
+        if name == "minari" or name.startswith("minari."):
+            raise ModuleNotFoundError("No module named 'minari'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_minari)
+    assert main(["check", "dcmrl/anything-v0"]) == 2
+    assert "pip install 'dcmrl[datasets]'" in capsys.readouterr().err
