@@ -29,7 +29,8 @@ def mlp(
     layers: list[nn.Module] = []
     last = in_dim
     for size in hidden_sizes:
-        layers += [nn.Linear(last, size), activation()]
+        # ReLU in place (a Linear's backward does not need its output): one allocation less per layer
+        layers += [nn.Linear(last, size), activation(inplace=True) if activation is nn.ReLU else activation()]
         last = size
     if out_dim is not None:
         layers.append(nn.Linear(last, out_dim))
@@ -143,7 +144,8 @@ class EnsembleLinear(nn.Module):
         weight, bias = (self.weight.detach(), self.bias.detach()) if detach_params else (self.weight, self.bias)
         if x.dim() == 2:
             x = x.expand(self.n, *x.shape)
-        return torch.baddbmm(bias, x, weight)
+        # bmm then an in-place bias add: faster on CPU than baddbmm, which first copies the broadcast bias
+        return torch.bmm(x, weight).add_(bias)
 
     def extra_repr(self) -> str:
         return f"n={self.n}, in_features={self.in_features}, out_features={self.out_features}"
@@ -164,10 +166,11 @@ class EnsembleMLP(nn.Module):
         self.n = n
 
     def forward(self, x: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
+        last = len(self.layers) - 1
         for i, layer in enumerate(self.layers):
             x = layer(x, detach_params)
-            if i < len(self.layers) - 1:
-                x = torch.relu(x)
+            if i < last:
+                x = x.relu_()  # in place: the matmul's backward does not need its output
         return x
 
 
