@@ -1,4 +1,4 @@
-"""The dataset subcommands of ``dcmrl-datasets``: ``maze``, ``check`` and ``plot``.
+"""The dataset subcommands of ``dcmrl-datasets``: ``maze``, ``kitchen``, ``check`` and ``plot``.
 
 ``check`` and ``plot`` dispatch on the ``domain`` recorded in a dcmrl dataset's metadata; a domain
 adds itself by adding an entry to :data:`CHECKERS` and :data:`PLOTTERS`.
@@ -47,10 +47,22 @@ def _plot_maze(dataset: Any, args: argparse.Namespace) -> Path:
     return plot_maze_dataset(dataset, Path(args.out), trajectories=args.trajectories)
 
 
+def _check_kitchen(dataset: Any, args: argparse.Namespace) -> list[str]:
+    from dcmrl_envs.datasets.kitchen import check_kitchen_dataset
+
+    return check_kitchen_dataset(dataset, min_success_rate=args.min_success_rate)
+
+
+def _plot_kitchen(dataset: Any, args: argparse.Namespace) -> Path:
+    from dcmrl_envs.datasets.kitchen import plot_kitchen_dataset
+
+    return plot_kitchen_dataset(dataset, Path(args.out))
+
+
 #: domain -> function returning the list of problems found
-CHECKERS: dict[str, Callable[[Any, argparse.Namespace], list[str]]] = {"maze": _check_maze}
+CHECKERS: dict[str, Callable[[Any, argparse.Namespace], list[str]]] = {"maze": _check_maze, "kitchen": _check_kitchen}
 #: domain -> function writing the picture and returning its path
-PLOTTERS: dict[str, Callable[[Any, argparse.Namespace], Path]] = {"maze": _plot_maze}
+PLOTTERS: dict[str, Callable[[Any, argparse.Namespace], Path]] = {"maze": _plot_maze, "kitchen": _plot_kitchen}
 
 
 def print_summary(path: Path, summary: Any) -> None:
@@ -81,6 +93,21 @@ def cmd_maze(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_kitchen(args: argparse.Namespace) -> int:
+    from dcmrl_envs.datasets.kitchen import KitchenDatasetConfig, generate_kitchen_dataset
+
+    cfg = KitchenDatasetConfig(
+        episodes=args.episodes,
+        seed=args.seed,
+        action_noise=args.action_noise,
+        max_episode_steps=args.max_episode_steps,
+        randomize=not args.no_randomize,
+    )
+    path, summary = generate_kitchen_dataset(cfg, args.dataset_id, workers=args.workers, overwrite=args.overwrite)
+    print_summary(path, summary)
+    return 0
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     dataset = _load(args.dataset_id)
     domain = _domain(dataset)
@@ -106,7 +133,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
-    """Add ``maze``, ``check`` and ``plot`` to the ``dcmrl-datasets`` parser."""
+    """Add ``maze``, ``kitchen``, ``check`` and ``plot`` to the ``dcmrl-datasets`` parser."""
     from dcmrl_envs.datasets.maze import DEFAULT_DATASET_ID, PRESETS
 
     p = sub.add_parser(
@@ -138,12 +165,37 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")
     p.set_defaults(func=cmd_maze)
 
+    from dcmrl_envs.datasets.kitchen import DEFAULT_DATASET_ID as KITCHEN_ID
+
+    p = sub.add_parser(
+        "kitchen",
+        help="generate the task-agnostic kitchen dataset (scripted expert) as a Minari dataset",
+        description=(
+            "Run the scripted Franka-kitchen expert through random orderings of 4 of the 7 subtasks (never a "
+            "target ordering), with action noise and randomised start pose and waypoints, and write the "
+            "episodes as a Minari dataset under MINARI_DATASETS_PATH. About 500 steps per episode at ~500 "
+            "env steps/s per core: the default 600 episodes take about 10 minutes per worker."
+        ),
+    )
+    p.add_argument("--episodes", type=positive_int, default=600, help="number of episodes (default: 600)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (default: 0)")
+    p.add_argument("--dataset-id", default=KITCHEN_ID, help=f"Minari id (default: {KITCHEN_ID})")
+    p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default: 1)")
+    p.add_argument("--action-noise", type=float_in(0.0, 1.0), default=0.1, help="std of the Gaussian action noise (default: 0.1)")
+    p.add_argument("--max-episode-steps", type=positive_int, default=900, help="time limit per episode (default: 900)")
+    p.add_argument("--no-randomize", action="store_true", help="switch off the expert's start-pose/waypoint/speed randomisation")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")
+    p.set_defaults(func=cmd_kitchen)
+
     p = sub.add_parser("check", help="verify a dcmrl dataset; exits 1 listing the problems if any")
     p.add_argument("dataset_id", help="Minari id, e.g. dcmrl/maze-planner-v0")
     p.add_argument("--min-success-rate", type=float_in(0.0, 1.0), default=0.8, help="least acceptable success rate (default: 0.8)")
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("plot", help="draw a dataset (maze: coverage heat map and sample trajectories) to a PNG")
+    p = sub.add_parser(
+        "plot",
+        help="draw a dataset to a PNG (maze: coverage heat map and trajectories; kitchen: subtask orders and completion)",
+    )
     p.add_argument("dataset_id", help="Minari id, e.g. dcmrl/maze-planner-v0")
     p.add_argument("--out", required=True, help="output PNG file")
     p.add_argument("--trajectories", type=positive_int, default=30, help="trajectories to draw (default: 30)")

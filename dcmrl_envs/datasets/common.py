@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import itertools
 import multiprocessing as mp
 import os
 import shutil
+import time
 import uuid
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -117,6 +119,71 @@ def generate_episodes(
                 pending.append(pool.submit(_worker_run, (make_episode, i)))
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+@dataclass
+class GenerationSummary:
+    """What a generator run produced; printed by the CLI and stored in the dataset's metadata."""
+
+    episodes: int
+    steps: int
+    success_rate: float
+    dropped: int
+    seconds: float
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.steps / max(self.seconds, 1e-9)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "steps_per_second": self.steps_per_second}
+
+
+def collect_episodes(
+    build: Callable[[], Any],
+    make_episode: Callable[[Any, int], Optional[Episode]],
+    *,
+    episodes: Optional[int] = None,
+    steps: Optional[int] = None,
+    workers: int = 1,
+    success_key: str,
+    desc: str,
+    progress: bool = True,
+) -> tuple[list[Episode], GenerationSummary]:
+    """Generate episodes 0, 1, 2, ... until ``episodes`` are kept or at least ``steps`` steps.
+
+    Episodes arrive in index order, so the kept set is the shortest prefix of indices that reaches
+    the target, whatever the number of workers. ``success_key`` names the boolean entry of each
+    episode's metadata that counts as success in the summary.
+    """
+    from tqdm.auto import tqdm
+
+    if (episodes is None) == (steps is None):
+        raise ValueError("give exactly one of episodes and steps")
+    by_episodes = episodes is not None
+    target = int(episodes if by_episodes else steps)  # type: ignore[arg-type]
+    kept: list[Episode] = []
+    n_steps = dropped = 0
+    t0 = time.perf_counter()
+    with tqdm(total=target, unit="episode" if by_episodes else "step", desc=desc, disable=not progress, dynamic_ncols=True) as bar:
+        stream = generate_episodes(build, make_episode, itertools.count(), workers)
+        try:
+            for _, episode in stream:
+                if episode is None:
+                    dropped += 1
+                    continue
+                kept.append(episode)
+                n_steps += len(episode)
+                bar.update(1 if by_episodes else len(episode))
+                if (len(kept) if by_episodes else n_steps) >= target:
+                    break
+        finally:
+            stream.close()
+    success = float(np.mean([bool(ep.metadata[success_key]) for ep in kept]))
+    summary = GenerationSummary(
+        episodes=len(kept), steps=n_steps, success_rate=success, dropped=dropped, seconds=time.perf_counter() - t0
+    )
+    return kept, summary
 
 
 @contextlib.contextmanager

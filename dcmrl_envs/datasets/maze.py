@@ -13,16 +13,20 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import itertools
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
 
-from dcmrl_envs.datasets.common import Episode, episode_rng, generate_episodes, write_minari_dataset
+from dcmrl_envs.datasets.common import (
+    Episode,
+    GenerationSummary,
+    collect_episodes,
+    episode_rng,
+    write_minari_dataset,
+)
 from dcmrl_envs.maze.env import DCMRLMazeEnv
 from dcmrl_envs.maze.families import family_goals, family_names, paper_start, paper_success_radius
 from dcmrl_envs.maze.layout import cell_of, free_cells, is_free
@@ -172,54 +176,20 @@ def make_maze_episode(cfg: MazeDatasetConfig, state: _WorkerState, index: int) -
     )
 
 
-@dataclass
-class GenerationSummary:
-    """What a generator run produced; printed by the CLI and stored in the metadata."""
-
-    episodes: int
-    steps: int
-    success_rate: float
-    dropped: int
-    seconds: float
-
-    @property
-    def steps_per_second(self) -> float:
-        return self.steps / max(self.seconds, 1e-9)
-
-    def as_dict(self) -> dict[str, Any]:
-        return {**dataclasses.asdict(self), "steps_per_second": self.steps_per_second}
-
-
 def generate_maze_episodes(
     cfg: MazeDatasetConfig, workers: int = 1, progress: bool = True
 ) -> tuple[list[Episode], GenerationSummary]:
     """Generate the episodes of ``cfg`` (identical for any ``workers``), with a progress bar."""
-    from tqdm.auto import tqdm
-
-    target = cfg.episodes if cfg.episodes is not None else cfg.steps
-    unit = "episode" if cfg.episodes is not None else "step"
-    kept: list[Episode] = []
-    steps = dropped = 0
-    t0 = time.perf_counter()
-    build = functools.partial(_build_state, cfg)
-    make = functools.partial(make_maze_episode, cfg)
-    with tqdm(total=target, unit=unit, desc="maze dataset", disable=not progress, dynamic_ncols=True) as bar:
-        episodes = generate_episodes(build, make, itertools.count(), workers)
-        try:
-            for _, episode in episodes:  # in index order: the kept set is the shortest prefix reaching the target
-                if episode is None:
-                    dropped += 1
-                    continue
-                kept.append(episode)
-                steps += len(episode)
-                bar.update(1 if cfg.episodes is not None else len(episode))
-                if (len(kept) if cfg.episodes is not None else steps) >= target:
-                    break
-        finally:
-            episodes.close()
-    seconds = time.perf_counter() - t0
-    success = float(np.mean([ep.metadata["reached"] for ep in kept]))
-    return kept, GenerationSummary(episodes=len(kept), steps=steps, success_rate=success, dropped=dropped, seconds=seconds)
+    return collect_episodes(
+        functools.partial(_build_state, cfg),
+        functools.partial(make_maze_episode, cfg),
+        episodes=cfg.episodes,
+        steps=cfg.steps,
+        workers=workers,
+        success_key="reached",
+        desc="maze dataset",
+        progress=progress,
+    )
 
 
 def generate_maze_dataset(
