@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 
 from dcmrl_envs.kitchen.env import subtask_complete, subtask_distance
-from dcmrl_envs.tasks import KITCHEN_SUBTASKS, KitchenTask
+from dcmrl_envs.tasks import KitchenTask
 
 N_ARM = 7
 OPEN, CLOSE = 1.0, -1.0
@@ -109,9 +109,13 @@ class ExpertConfig:
     feedforward: float = 0.5
     """fraction of the in-step motion fed forward into the servo target"""
     start_pose_std: float = 0.1
+    """std (rad) of the joint offsets of a posture visited first (0: start from the reset posture)"""
     waypoint_std: float = 0.008
+    """std (m) of the offsets of grasp and approach waypoints"""
     speed_range: tuple[float, float] = (0.75, 1.1)
+    """range of the per-episode factor on the Cartesian step"""
     hold_range: tuple[int, int] = (0, 4)
+    """range of extra steps added to each grasp hold"""
 
     @staticmethod
     def deterministic() -> ExpertConfig:
@@ -593,4 +597,4 @@ def run_expert_episode(
     return {"solved": sorted(first, key=first.get), "steps": steps, "first_complete": first}
 
 
-__all__ = ["ExpertConfig", "KitchenExpert", "run_expert_episode", "KITCHEN_SUBTASKS"]
+__all__ = ["ExpertConfig", "KitchenExpert", "rot_x", "rot_y", "rot_z", "rotation_error", "run_expert_episode"]
