@@ -1,0 +1,230 @@
+"""The ``dcmrl`` console script.
+
+Subcommands::
+
+    dcmrl pretrain-skills --dataset ID --preset P --seed S --out DIR [--device auto|cpu|cuda] [--resume]
+    dcmrl baseline spirl --env ID --task K --skills DIR --episodes N --seed S --out DIR [--preset P]
+    dcmrl baseline sac   --env ID --task K --episodes N --seed S --out DIR [--preset P]
+
+Every subcommand writes ``config.json`` under ``--out`` and refuses to touch an existing run
+unless ``--resume`` is given. Baselines write ``episodes.csv`` (``episode, env_steps, return,
+success``: one row per training episode).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Any, Optional, Sequence
+
+EPISODE_FIELDS = ("episode", "env_steps", "return", "success")
+
+
+def _domain_of(name: str) -> str:
+    return "kitchen" if "kitchen" in name.lower() else "maze"
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", default="quick", help="smoke (seconds), quick (CPU minutes) or paper (default: quick)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda (default auto)")
+    p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = torch's default)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``dcmrl`` (exposed for documentation and tests)."""
+    parser = argparse.ArgumentParser(prog="dcmrl", description="DCMRL agents: skill pre-training and baselines.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("pretrain-skills", help="pre-train skills (encoder, closed-loop policy, prior) on a Minari dataset")
+    p.add_argument("--dataset", required=True, help="Minari dataset id, e.g. dcmrl/maze-planner-v0")
+    p.add_argument("--domain", choices=("maze", "kitchen"), default=None, help="default: guessed from the dataset id")
+    p.add_argument("--config", default=None, help="JSON/YAML SkillConfig file; overrides --preset")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    _add_common(p)
+
+    b = sub.add_parser("baseline", help="run a baseline on one task")
+    bsub = b.add_subparsers(dest="baseline", required=True)
+    s = bsub.add_parser("spirl", help="SPiRL: KL-SAC from scratch on the high level, regularised to the pre-trained skill prior")
+    s.add_argument("--skills", required=True, help="a pretrain-skills run directory")
+    a = bsub.add_parser("sac", help="SB3 SAC on raw actions with the same episode budget")
+    for q in (s, a):
+        q.add_argument("--env", required=True, help="env id, e.g. DCMRLMaze-target-v0")
+        q.add_argument("--task", type=int, required=True, help="task index within the env's family")
+        q.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
+        q.add_argument("--resume", action="store_true", help=argparse.SUPPRESS)
+        _add_common(q)
+    return parser
+
+
+# ------------------------------------------------------------------------------ pretrain-skills
+def _pretrain(args: argparse.Namespace) -> int:
+    from dcmrl_agent.config import SkillConfig, load_config, skill_preset
+    from dcmrl_agent.skills import pretrain_skills
+
+    domain = args.domain or _domain_of(args.dataset)
+    config = load_config(SkillConfig, args.config) if args.config else skill_preset(args.preset, domain)
+    result = pretrain_skills(
+        config, args.dataset, args.out, seed=args.seed, device=args.device, resume=args.resume, progress_bar=not args.no_progress
+    )
+    m = result.last_metrics
+    print(
+        f"pretrain-skills: {result.step}/{result.total_steps} steps in {result.out_dir}; "
+        f"val action MSE {m.get('val_rec_mse', float('nan')):.4f}, val prior KL {m.get('val_prior_kl', float('nan')):.3f}"
+    )
+    return 0
+
+
+# ------------------------------------------------------------------------------------ baselines
+def _prepare_out(out: str, resume: bool) -> None:
+    if os.path.exists(os.path.join(out, "config.json")):
+        if resume:
+            raise SystemExit(f"error: --resume is not supported for baselines yet; remove {out!r} or pick another --out")
+        raise SystemExit(f"error: {out!r} already holds a run; pick another --out")
+    os.makedirs(out, exist_ok=True)
+
+
+def _make_task_env(env_id: str, task: int, max_episode_steps: int) -> Any:
+    import gymnasium as gym
+
+    import dcmrl_envs  # noqa: F401  (registers the ids)
+    from dcmrl_agent.wrappers import FixedTask
+
+    kwargs = {"max_episode_steps": max_episode_steps} if max_episode_steps else {}
+    return FixedTask(gym.make(env_id, **kwargs), task)
+
+
+def _baseline_spirl(args: argparse.Namespace) -> int:
+    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
+    from dcmrl_agent.config import baseline_preset, to_dict
+    from dcmrl_agent.sac import Callback, KLSAC, learn
+    from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
+    from dcmrl_agent.skills import load_skill_model
+    from dcmrl_agent.utils import CSVLog, resolve_device
+
+    config = baseline_preset(args.preset, _domain_of(args.env))
+    episodes = args.episodes if args.episodes is not None else config.episodes
+    device = resolve_device(args.device)
+    _prepare_out(args.out, args.resume)
+    model, skill_cfg = load_skill_model(args.skills, device)
+    save_config_json(
+        args.out,
+        {
+            "stage": "baseline-spirl",
+            "env": args.env,
+            "task": args.task,
+            "skills": os.path.abspath(args.skills),
+            "episodes": episodes,
+            "seed": args.seed,
+            "config": to_dict(config),
+        },
+    )
+    low = _make_task_env(args.env, args.task, config.max_episode_steps)
+    env = SkillEnv(low, TorchSkillPolicy(model, device), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
+    agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.sac, prior=model.prior, device=device, seed=args.seed)
+    log = CSVLog(os.path.join(args.out, "episodes.csv"), EPISODE_FIELDS)
+
+    class _Episodes(Callback):
+        def on_episode_end(self, agent: KLSAC, record: Any) -> None:
+            log.write({"episode": record.episode, "env_steps": record.env_steps, "return": record.ret, "success": int(record.success)})
+
+    records = learn(agent, env, episodes, seed=args.seed, callback=_Episodes())
+    save_checkpoint(os.path.join(args.out, CHECKPOINT_NAME), agent.training_state())
+    env.close()
+    successes = sum(r.success for r in records)
+    print(f"baseline spirl: {len(records)} episodes, {records[-1].env_steps if records else 0} env steps, "
+          f"{successes} successes; wrote {os.path.join(args.out, 'episodes.csv')}")  # fmt: skip
+    return 0
+
+
+def _baseline_sac(args: argparse.Namespace) -> int:
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from dcmrl_agent.checkpoint import save_config_json
+    from dcmrl_agent.config import baseline_preset, to_dict
+    from dcmrl_agent.utils import CSVLog, resolve_device
+
+    config = baseline_preset(args.preset, _domain_of(args.env))
+    episodes = args.episodes if args.episodes is not None else config.episodes
+    device = resolve_device(args.device)
+    _prepare_out(args.out, args.resume)
+    save_config_json(
+        args.out,
+        {"stage": "baseline-sac", "env": args.env, "task": args.task, "episodes": episodes, "seed": args.seed, "config": to_dict(config)},
+    )
+    env = _make_task_env(args.env, args.task, config.max_episode_steps)
+    limit = env.spec.max_episode_steps if env.spec is not None and env.spec.max_episode_steps else 2000
+    c = config.sac
+    model = SAC(
+        "MlpPolicy",
+        env,
+        learning_rate=c.lr,
+        buffer_size=c.buffer_size,
+        learning_starts=c.learning_starts,
+        batch_size=c.batch_size,
+        tau=c.tau,
+        gamma=c.gamma,
+        gradient_steps=c.gradient_steps,
+        policy_kwargs={"net_arch": list(c.hidden_sizes)},
+        device=device,
+        seed=args.seed,
+        verbose=0,
+    )
+    log = CSVLog(os.path.join(args.out, "episodes.csv"), EPISODE_FIELDS)
+
+    class _Episodes(BaseCallback):
+        """Writes one episodes.csv row per finished episode; stops after ``episodes``."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.done = 0
+            self.ret = 0.0
+
+        def _on_step(self) -> bool:
+            self.ret += float(self.locals["rewards"][0])
+            if self.locals["dones"][0]:
+                info = self.locals["infos"][0]
+                success = bool(info.get("is_success", info.get("success", False)))
+                log.write({"episode": self.done, "env_steps": self.num_timesteps, "return": self.ret, "success": int(success)})
+                self.done += 1
+                self.ret = 0.0
+            return self.done < episodes
+
+    callback = _Episodes()
+    model.learn(total_timesteps=episodes * limit, callback=callback)
+    model.save(os.path.join(args.out, "sb3_sac.zip"))
+    env.close()
+    print(f"baseline sac: {callback.done} episodes, {model.num_timesteps} env steps; wrote {os.path.join(args.out, 'episodes.csv')}")
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of the ``dcmrl`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    if getattr(args, "threads", 0):
+        import torch
+
+        torch.set_num_threads(args.threads)
+    from dcmrl_agent.checkpoint import CheckpointError
+    from dcmrl_agent.config import ConfigError
+    from dcmrl_agent.skills import DatasetError
+
+    try:
+        if args.command == "pretrain-skills":
+            return _pretrain(args)
+        if args.command == "baseline" and args.baseline == "spirl":
+            return _baseline_spirl(args)
+        if args.command == "baseline" and args.baseline == "sac":
+            return _baseline_sac(args)
+    except (FileExistsError, CheckpointError, ConfigError, DatasetError, FileNotFoundError, ValueError) as err:
+        print(f"dcmrl {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    raise AssertionError("unreachable")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

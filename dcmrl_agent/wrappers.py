@@ -1,0 +1,27 @@
+"""Small Gymnasium wrappers used by the agent's commands."""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import gymnasium as gym
+
+
+class FixedTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Pins a dcmrl task family env to one task: every ``reset`` passes ``options={"task_id": task_id}``.
+
+    Args:
+        env: an env whose ``reset`` accepts the ``task_id`` option (every dcmrl_envs id).
+        task_id: the task index within the env's family.
+    """
+
+    def __init__(self, env: gym.Env, task_id: int) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, task_id=task_id)
+        gym.Wrapper.__init__(self, env)
+        self.task_id = int(task_id)
+        n = len(getattr(env.unwrapped, "tasks", ()))
+        if n and not 0 <= self.task_id < n:
+            raise ValueError(f"task {task_id} is out of range: this env's family has tasks 0..{n - 1}")
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None) -> tuple[Any, dict[str, Any]]:
+        return self.env.reset(seed=seed, options={**(options or {}), "task_id": self.task_id})
