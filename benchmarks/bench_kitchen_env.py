@@ -2,7 +2,8 @@
 
 Both run the same pre-drawn random actions through ``gym.make`` (same wrappers), interleaved over
 several rounds (the machine is shared: the median of the rounds is reported; the ratio is what
-matters). Goal: ours >= 0.9x raw.
+matters). Goal: ours >= 0.9x raw. It also measures kitchen dataset generation (the scripted expert
+plus recording, ``--dataset-episodes`` full episodes in one process) in the same run.
 
     python benchmarks/bench_kitchen_env.py --steps 2000 --rounds 5 --out runs/bench
 """
@@ -13,35 +14,26 @@ import argparse
 import json
 import platform
 import statistics
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
 import gymnasium_robotics
 import numpy as np
+from _timing import time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import dcmrl_envs  # noqa: F401  (registers the ids)
 
 OURS = "DCMRLKitchen-train-v0 (gym.make)"
 RAW = "FrankaKitchen-v1 raw (gym.make)"
-
-
-def time_env(env: gym.Env, actions: np.ndarray) -> float:
-    """Steps/s of ``env`` over ``actions`` (resetting on episode end, reset time included)."""
-    env.reset(seed=0)
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            env.reset()
-    return len(actions) / (time.perf_counter() - t0)
+GEN = "dataset generation, 1 worker"
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=2000, help="steps per measurement (default 2000)")
     parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds; the median is reported (default 5)")
+    parser.add_argument("--dataset-episodes", type=int, default=1, help="episodes per generation measurement (default 1; 0 skips)")
     parser.add_argument("--out", default="runs/bench", help="folder for bench_kitchen_env.json (default runs/bench)")
     args = parser.parse_args(argv)
 
@@ -53,9 +45,18 @@ def main(argv: list[str] | None = None) -> int:
         OURS: lambda: time_env(ours, actions),
         RAW: lambda: time_env(raw, actions.astype(np.float64)),
     }
-    for fn in cases.values():  # warm-up
-        fn()
+    if args.dataset_episodes > 0:
+        from dcmrl_envs.datasets.kitchen import KitchenDatasetConfig, generate_kitchen_episodes
+
+        def generate() -> float:
+            cfg = KitchenDatasetConfig(episodes=args.dataset_episodes, seed=len(samples[GEN]))
+            return generate_kitchen_episodes(cfg, progress=False)[1].steps_per_second
+
+        cases[GEN] = generate
     samples: dict[str, list[float]] = {name: [] for name in cases}
+    for name, fn in cases.items():  # warm-up
+        if name != GEN:
+            fn()
     for _ in range(args.rounds):
         for name, fn in cases.items():
             samples[name].append(fn())

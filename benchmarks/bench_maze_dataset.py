@@ -18,7 +18,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from bench_maze_env import time_env  # noqa: E402  (same folder)
+from _timing import time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import dcmrl_envs  # noqa: F401
 from dcmrl_envs.datasets.maze import MazeDatasetConfig, generate_maze_episodes

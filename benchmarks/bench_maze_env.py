@@ -19,19 +19,10 @@ from pathlib import Path
 import gymnasium as gym
 import mujoco
 import numpy as np
+from _timing import time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import dcmrl_envs  # noqa: F401  (registers the ids)
 from dcmrl_envs.maze.layout import paper_layout
-
-
-def time_env(env: gym.Env, actions: np.ndarray) -> float:
-    env.reset(seed=0)
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            env.reset()
-    return len(actions) / (time.perf_counter() - t0)
 
 
 def time_mj_step(model: mujoco.MjModel, data: mujoco.MjData, actions: np.ndarray) -> float:
