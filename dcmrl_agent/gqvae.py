@@ -41,8 +41,9 @@ re-initialises codes that a batch did not use to randomly chosen encoder outputs
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, Optional, Sequence
+from typing import Literal, Optional
 
 import torch
 from torch import nn

@@ -234,7 +234,7 @@ class KLSAC(nn.Module):
     @property
     def kl_coef(self) -> float:
         """The current KL coefficient alpha."""
-        return float(self.log_kl_coef.exp())
+        return float(self.log_kl_coef.detach().exp())
 
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """One gradient step on ``batch``; returns detached scalar tensors keyed like SB3's logger.
