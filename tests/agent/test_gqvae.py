@@ -240,3 +240,18 @@ def test_training_decreases_each_loss(quantizer):
         after = {k: v.item() for k, v in losses().items()}
     for key in ("commitment", "codebook", "reconstruction", "total"):
         assert after[key] < before[key], (key, before, after)
+
+
+def test_forward_accepts_leading_task_dims():
+    model = GQVAE(5, 7, decoder_hidden=(8,))
+    gen = torch.Generator().manual_seed(0)
+    mean, log_std, target = torch.randn(4, 3, 5, generator=gen), torch.zeros(4, 3, 5), torch.randn(4, 3, 7)
+    out = model(mean, log_std, target)
+    assert out.mean.shape == out.log_std.shape == (4, 3, 5) and out.indices.shape == (4, 3)
+    assert out.reconstruction.shape == (4, 3, 7)
+    assert all(v.shape == () for v in out.losses.values())
+    flat = model(mean.reshape(12, 5), log_std.reshape(12, 5), target.reshape(12, 7))
+    assert torch.equal(flat.indices, out.indices.reshape(12))
+    assert torch.allclose(flat.losses["total"], out.losses["total"])
+    with pytest.raises(ValueError):
+        model(mean, log_std, target[:, :2])
