@@ -18,7 +18,8 @@ import io
 import json
 import os
 import tempfile
-from typing import Any, Iterable, Mapping, Optional
+from collections.abc import Iterable, Mapping
+from typing import Any, Optional
 
 import numpy as np
 import torch

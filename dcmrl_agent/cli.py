@@ -16,7 +16,8 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Any, Optional, Sequence
+from collections.abc import Sequence
+from typing import Any, Optional
 
 EPISODE_FIELDS = ("episode", "env_steps", "return", "success")
 
@@ -100,7 +101,7 @@ def _make_task_env(env_id: str, task: int, max_episode_steps: int) -> Any:
 def _baseline_spirl(args: argparse.Namespace) -> int:
     from dcmrl_agent.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
     from dcmrl_agent.config import baseline_preset, to_dict
-    from dcmrl_agent.sac import Callback, KLSAC, learn
+    from dcmrl_agent.sac import KLSAC, Callback, learn
     from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
     from dcmrl_agent.skills import load_skill_model
     from dcmrl_agent.utils import CSVLog, resolve_device

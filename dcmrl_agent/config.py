@@ -17,8 +17,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any, Callable, Literal, Mapping, TypeVar, Union
+from typing import Any, Literal, TypeVar, Union
 
 DOMAINS: tuple[str, ...] = ("maze", "kitchen")
 PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")

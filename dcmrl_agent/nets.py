@@ -7,7 +7,8 @@ Conventions: a diagonal Gaussian is a ``(mean, log_std)`` pair of tensors of the
 from __future__ import annotations
 
 import math
-from typing import Optional, Sequence
+from collections.abc import Sequence
+from typing import Optional
 
 import torch
 from torch import nn

@@ -31,8 +31,9 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Optional, Protocol, Sequence
+from typing import Any, Optional, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -82,34 +83,65 @@ class Batch:
 
 
 class ReplayBuffer:
-    """A ring buffer of transitions in preallocated torch tensors on ``device``.
+    """A ring buffer of transitions in one preallocated torch tensor on ``device``.
 
-    Truncated (time-limit) transitions are stored with ``terminated=0`` so the target bootstraps.
+    Each row packs ``obs | action | reward | next_obs | terminated``, so a minibatch is a single
+    gather; :attr:`obs`, :attr:`actions`, ... are column views of it. Truncated (time-limit)
+    transitions are stored with ``terminated=0`` so the target bootstraps.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, capacity: int, device: str | torch.device = "cpu") -> None:
         self.capacity = int(capacity)
         self.device = torch.device(device)
-        self.obs = torch.zeros(self.capacity, obs_dim, device=self.device)
-        self.next_obs = torch.zeros(self.capacity, obs_dim, device=self.device)
-        self.actions = torch.zeros(self.capacity, action_dim, device=self.device)
-        self.rewards = torch.zeros(self.capacity, 1, device=self.device)
-        self.terminated = torch.zeros(self.capacity, 1, device=self.device)
+        self.obs_dim, self.action_dim = obs_dim, action_dim
+        o, a = obs_dim, action_dim
+        self._cols = {
+            "obs": slice(0, o),
+            "actions": slice(o, o + a),
+            "rewards": slice(o + a, o + a + 1),
+            "next_obs": slice(o + a + 1, 2 * o + a + 1),
+            "terminated": slice(2 * o + a + 1, 2 * o + a + 2),
+        }
+        self.data = torch.zeros(self.capacity, 2 * o + a + 2, device=self.device)
         self.pos = 0
         self.size = 0
+
+    @property
+    def obs(self) -> torch.Tensor:
+        return self.data[:, self._cols["obs"]]
+
+    @property
+    def actions(self) -> torch.Tensor:
+        return self.data[:, self._cols["actions"]]
+
+    @property
+    def rewards(self) -> torch.Tensor:
+        return self.data[:, self._cols["rewards"]]
+
+    @property
+    def next_obs(self) -> torch.Tensor:
+        return self.data[:, self._cols["next_obs"]]
+
+    @property
+    def terminated(self) -> torch.Tensor:
+        return self.data[:, self._cols["terminated"]]
 
     def __len__(self) -> int:
         return self.size
 
+    def _rows(self, obs: Any, actions: Any, rewards: Any, next_obs: Any, terminated: Any, n: int) -> torch.Tensor:
+        def col(x: Any, width: int) -> torch.Tensor:
+            return torch.as_tensor(np.asarray(x, dtype=np.float32).reshape(n, width))
+
+        return torch.cat(
+            [col(obs, self.obs_dim), col(actions, self.action_dim), col(rewards, 1), col(next_obs, self.obs_dim), col(terminated, 1)],
+            dim=1,
+        ).to(self.device)
+
     def add(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool) -> None:
-        """Store one transition (numpy arrays or tensors)."""
-        i = self.pos
-        self.obs[i] = torch.as_tensor(obs, dtype=torch.float32)
-        self.actions[i] = torch.as_tensor(action, dtype=torch.float32)
-        self.rewards[i, 0] = float(reward)
-        self.next_obs[i] = torch.as_tensor(next_obs, dtype=torch.float32)
-        self.terminated[i, 0] = float(terminated)
-        self.pos = (i + 1) % self.capacity
+        """Store one transition."""
+        self.data[self.pos] = self._rows(obs, action, reward, next_obs, float(terminated), 1)[0]
+        self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
     def add_batch(
@@ -117,12 +149,8 @@ class ReplayBuffer:
     ) -> None:
         """Store ``n`` transitions at once (first dimension ``n``), e.g. from a vector env."""
         n = len(obs)
-        idx = (self.pos + torch.arange(n)) % self.capacity
-        self.obs[idx] = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
-        self.actions[idx] = torch.as_tensor(actions, dtype=torch.float32, device=self.device)
-        self.rewards[idx, 0] = torch.as_tensor(rewards, dtype=torch.float32, device=self.device)
-        self.next_obs[idx] = torch.as_tensor(next_obs, dtype=torch.float32, device=self.device)
-        self.terminated[idx, 0] = torch.as_tensor(terminated, dtype=torch.float32, device=self.device)
+        idx = (self.pos + torch.arange(n, device=self.device)) % self.capacity
+        self.data[idx] = self._rows(obs, actions, rewards, next_obs, np.asarray(terminated, dtype=np.float32), n)
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
 
@@ -132,25 +160,17 @@ class ReplayBuffer:
             raise ValueError("cannot sample from an empty replay buffer")
         gen_device = generator.device if generator is not None else self.device
         idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=gen_device).to(self.device)
-        return Batch(self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx])
+        rows = self.data[idx]
+        c = self._cols
+        return Batch(rows[:, c["obs"]], rows[:, c["actions"]], rows[:, c["rewards"]], rows[:, c["next_obs"]], rows[:, c["terminated"]])
 
     def state_dict(self) -> dict[str, Any]:
         """The filled part of the buffer (for checkpoints)."""
-        n = self.size
-        return {
-            "obs": self.obs[:n].cpu(),
-            "next_obs": self.next_obs[:n].cpu(),
-            "actions": self.actions[:n].cpu(),
-            "rewards": self.rewards[:n].cpu(),
-            "terminated": self.terminated[:n].cpu(),
-            "pos": self.pos,
-            "size": self.size,
-        }
+        return {"data": self.data[: self.size].cpu(), "pos": self.pos, "size": self.size}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         n = int(state["size"])
-        for key in ("obs", "next_obs", "actions", "rewards", "terminated"):
-            getattr(self, key)[:n] = state[key].to(self.device)
+        self.data[:n] = state["data"].to(self.device)
         self.pos, self.size = int(state["pos"]), n
 
 

@@ -11,7 +11,8 @@ Any RL library that speaks Gymnasium can learn on it (SB3, CleanRL, :mod:`dcmrl_
 
 from __future__ import annotations
 
-from typing import Any, Callable, Optional, SupportsFloat
+from collections.abc import Callable
+from typing import Any, Optional, SupportsFloat
 
 import gymnasium as gym
 import numpy as np

@@ -25,8 +25,9 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Optional, Sequence
+from typing import Any, Optional
 
 import numpy as np
 import torch
@@ -168,7 +169,7 @@ class Episodes:
     def __len__(self) -> int:
         return len(self.actions)
 
-    def subset(self, index: Sequence[int]) -> "Episodes":
+    def subset(self, index: Sequence[int]) -> Episodes:
         return Episodes([self.observations[i] for i in index], [self.actions[i] for i in index], [self.ids[i] for i in index])
 
 

@@ -4,8 +4,8 @@ import os
 import numpy as np
 import pytest
 import torch
-
 from conftest import write_maze_dataset
+
 from dcmrl_agent.checkpoint import CheckpointError
 from dcmrl_agent.config import skill_preset
 from dcmrl_agent.skills import (
