@@ -5,9 +5,11 @@ Subcommands::
     dcmrl pretrain-skills --dataset ID --preset P --seed S --out DIR [--device auto|cpu|cuda] [--resume]
     dcmrl baseline spirl --env ID --task K --skills DIR --episodes N --seed S --out DIR [--preset P]
     dcmrl baseline sac   --env ID --task K --episodes N --seed S --out DIR [--preset P]
+    dcmrl evaluate skills --skills DIR --env ID --episodes N --seed S --out DIR [--steps T]
 
 Every subcommand writes ``config.json`` under ``--out`` and refuses to touch an existing run
-unless ``--resume`` is given. Baselines write ``episodes.csv`` (``episode, env_steps, return,
+unless ``--resume`` is given (the baselines cannot resume: ``--resume`` is refused with an error).
+Baselines write ``episodes.csv`` (``episode, env_steps, return,
 success``: one row per training episode).
 """
 
@@ -56,8 +58,32 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--env", required=True, help="env id, e.g. DCMRLMaze-target-v0")
         q.add_argument("--task", type=int, required=True, help="task index within the env's family")
         q.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
-        q.add_argument("--resume", action="store_true", help=argparse.SUPPRESS)
+        q.add_argument(
+            "--resume", action="store_true",
+            help="not supported: baselines keep no resumable state and always start fresh; --resume is refused with an error",
+        )  # fmt: skip
         _add_common(q)
+
+    e = sub.add_parser("evaluate", help="evaluate pre-trained skills")
+    esub = e.add_subparsers(dest="evaluate", required=True)
+    k = esub.add_parser(
+        "skills",
+        help="maze coverage of skills sampled from the learned prior vs uniform random actions (PNG + JSON)",
+        description="Roll out N episodes driven by skills z ~ p(z|s) through the skill env and N episodes of uniform "
+        "random actions from the same starts (goal termination off, a fixed number of low-level steps each); "
+        "write coverage.json (visited-cell coverage of the free cells, overall and per episode) and coverage.png "
+        "(trajectories and visit maps side by side) under --out.",
+    )
+    k.add_argument("--skills", required=True, help="a pretrain-skills run directory (maze domain)")
+    k.add_argument("--env", default="DCMRLMaze-train-v0", help="maze env id (default DCMRLMaze-train-v0)")
+    k.add_argument("--episodes", type=int, default=20, help="episodes per set (default 20)")
+    k.add_argument("--steps", type=int, default=0, help="low-level steps per episode (0 = the env's time limit, 2000)")
+    k.add_argument("--latent-bound", type=float, default=4.0, help="clip of the skill latent in the skill env (default 4)")
+    k.add_argument("--seed", type=int, default=0, help="seed of the starts, latents and random actions (default 0)")
+    k.add_argument("--out", required=True, help="output directory for coverage.json and coverage.png")
+    k.add_argument("--overwrite", action="store_true", help="replace existing coverage.json / coverage.png in --out")
+    k.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu: one observation at a time)")
+    k.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = torch's default)")
     return parser
 
 
@@ -81,9 +107,12 @@ def _pretrain(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------ baselines
 def _prepare_out(out: str, resume: bool) -> None:
+    if resume:
+        where = f" ({out!r} already holds a run)" if os.path.exists(os.path.join(out, "config.json")) else ""
+        raise SystemExit(
+            f"error: baselines cannot resume (they keep no resumable state); run again without --resume into a fresh --out{where}"
+        )
     if os.path.exists(os.path.join(out, "config.json")):
-        if resume:
-            raise SystemExit(f"error: --resume is not supported for baselines yet; remove {out!r} or pick another --out")
         raise SystemExit(f"error: {out!r} already holds a run; pick another --out")
     os.makedirs(out, exist_ok=True)
 
@@ -203,6 +232,23 @@ def _baseline_sac(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------- evaluate
+def _evaluate_skills(args: argparse.Namespace) -> int:
+    from dcmrl_agent.evaluate import evaluate_skills
+
+    result = evaluate_skills(
+        args.skills, args.env, args.out, episodes=args.episodes, seed=args.seed, steps=args.steps,
+        latent_bound=args.latent_bound, device=args.device, overwrite=args.overwrite,
+    )  # fmt: skip
+    p, r = result.prior_skills, result.random
+    print(
+        f"evaluate skills: {args.episodes} episodes x {p.steps} steps; coverage of the free cells: "
+        f"prior skills {p.coverage:.3f} (per episode {p.per_episode_mean:.3f}), "
+        f"random actions {r.coverage:.3f} (per episode {r.per_episode_mean:.3f}); wrote {result.json_path}, {result.png_path}"
+    )
+    return 0
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of the ``dcmrl`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
@@ -221,6 +267,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return _baseline_spirl(args)
         if args.command == "baseline" and args.baseline == "sac":
             return _baseline_sac(args)
+        if args.command == "evaluate" and args.evaluate == "skills":
+            return _evaluate_skills(args)
     except (FileExistsError, CheckpointError, ConfigError, DatasetError, FileNotFoundError, ValueError) as err:
         print(f"dcmrl {args.command}: error: {err}", file=sys.stderr)
         return 2

@@ -1,0 +1,352 @@
+"""Evidence that pre-trained skills are real: maze coverage of prior-driven skills vs random actions.
+
+:func:`evaluate_skills` rolls out ``episodes`` episodes of ``steps`` low-level steps each in a maze
+env, twice from the same starts (episode ``i`` of both sets resets the env with the same seed):
+
+* **prior skills**: at every high-level step a latent ``z ~ p(z | s)`` is drawn from the learned
+  skill prior and run for ``horizon`` low-level steps by the closed-loop skill policy, through
+  :class:`~dcmrl_agent.skill_env.SkillEnv` (the wrapper every high-level learner uses);
+* **random**: uniform random actions in the env's action box, one per low-level step.
+
+Goal termination is switched off (the env is built with a vanishing ``success_radius``), so every
+episode runs its full ``steps`` and the two sets are compared at equal low-level budgets. The
+coverage of a set is the fraction of the layout's free cells that any of its episodes visited
+(the cell of every low-level position counts); the per-episode coverage is the same fraction for
+each episode alone. Results go to ``coverage.json``; ``coverage.png`` shows the trajectories and
+the visit-count maps of both sets side by side.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from dataclasses import asdict, dataclass
+from typing import Any, Optional, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from dcmrl_agent.checkpoint import CheckpointError, atomic_write_bytes, load_config_json
+from dcmrl_agent.nets import rsample
+from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
+from dcmrl_agent.skills import STAGE as SKILL_STAGE
+from dcmrl_agent.skills import SkillModel, load_skill_model
+from dcmrl_agent.utils import resolve_device
+
+JSON_NAME = "coverage.json"
+PNG_NAME = "coverage.png"
+#: success radius that makes goal termination practically impossible (coverage runs ignore goals)
+_NO_GOAL_RADIUS = 1e-9
+
+
+class _PositionRecorder(gym.Wrapper):
+    """Records the ``(x, y)`` of every observation since the last reset (first two entries)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.positions: list[np.ndarray] = []
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.positions = [np.asarray(obs[:2], dtype=np.float64).copy()]
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.positions.append(np.asarray(obs[:2], dtype=np.float64).copy())
+        return obs, reward, terminated, truncated, info
+
+    def trajectory(self) -> np.ndarray:
+        """``(T + 1, 2)`` positions of the current episode."""
+        return np.stack(self.positions)
+
+
+@dataclass(frozen=True)
+class CoverageStats:
+    """Visited-cell coverage of a set of episodes."""
+
+    #: fraction of the layout's free cells visited by any episode
+    coverage: float
+    #: number of free cells visited by any episode
+    cells_visited: int
+    #: mean and standard deviation over episodes of each episode's own coverage
+    per_episode_mean: float
+    per_episode_std: float
+    #: each episode's coverage
+    per_episode: list[float]
+    #: mean over episodes of the largest distance from the episode's start position
+    mean_max_distance: float
+    #: low-level steps per episode
+    steps: int
+
+
+def visit_counts(positions: np.ndarray, layout: np.ndarray) -> np.ndarray:
+    """``(h, w)`` visits per cell of the task-frame ``positions (T, 2)`` (cell (i, j) spans i +- 0.5)."""
+    h, w = layout.shape
+    cells = np.floor(np.asarray(positions, dtype=np.float64) + 0.5).astype(int)
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+    counts = np.zeros((h, w), dtype=np.int64)
+    np.add.at(counts, (cells[inside, 0], cells[inside, 1]), 1)
+    return counts
+
+
+def coverage_stats(trajectories: list[np.ndarray], layout: np.ndarray) -> tuple[CoverageStats, np.ndarray]:
+    """Coverage numbers of ``trajectories`` (each ``(T + 1, 2)``) and their summed visit counts ``(h, w)``."""
+    free = np.asarray(layout) == 0
+    n_free = int(free.sum())
+    total = np.zeros(layout.shape, dtype=np.int64)
+    per_episode = []
+    for traj in trajectories:
+        counts = visit_counts(traj, layout)
+        total += counts
+        per_episode.append(int(((counts > 0) & free).sum()) / n_free)
+    visited = int(((total > 0) & free).sum())
+    max_dist = [float(np.linalg.norm(t - t[0], axis=1).max()) for t in trajectories]
+    stats = CoverageStats(
+        coverage=visited / n_free,
+        cells_visited=visited,
+        per_episode_mean=float(np.mean(per_episode)),
+        per_episode_std=float(np.std(per_episode)),
+        per_episode=per_episode,
+        mean_max_distance=float(np.mean(max_dist)),
+        steps=int(len(trajectories[0]) - 1) if trajectories else 0,
+    )
+    return stats, total
+
+
+def make_coverage_env(env_id: str, steps: int) -> gym.Env:
+    """The maze env ``env_id`` with a ``steps`` time limit and goal termination switched off.
+
+    Raises:
+        ValueError: ``env_id`` is not a maze env (it has no ``layout``).
+    """
+    import dcmrl_envs  # noqa: F401  (registers the ids)
+
+    try:
+        env = gym.make(env_id, max_episode_steps=steps, success_radius=_NO_GOAL_RADIUS)
+    except TypeError as err:  # an env without success_radius: not a dcmrl maze
+        raise ValueError(f"{env_id!r} is not a dcmrl maze env (skill coverage needs a maze layout): {err}") from err
+    if getattr(env.unwrapped, "layout", None) is None:
+        env.close()
+        raise ValueError(f"{env_id!r} has no maze layout; skill coverage is defined for maze envs only")
+    return env
+
+
+def default_steps(env_id: str) -> int:
+    """The registered time limit of ``env_id`` (2000 for the maze ids), or 2000 if it has none."""
+    import dcmrl_envs  # noqa: F401
+
+    spec = gym.spec(env_id)
+    return int(spec.max_episode_steps) if spec.max_episode_steps else 2000
+
+
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """The reset seed of each episode (shared by both sets, so they start from the same states)."""
+    return [int(s) for s in np.random.SeedSequence([seed, 0xC0FE]).generate_state(episodes)]
+
+
+def rollout_prior_skills(
+    model: SkillModel,
+    env_id: str,
+    episodes: int,
+    steps: int,
+    seed: int,
+    latent_bound: float = 4.0,
+    device: str | torch.device = "cpu",
+) -> list[np.ndarray]:
+    """Episodes driven by skills ``z ~ p(z | s)`` through :class:`SkillEnv`; returns each ``(steps + 1, 2)`` path.
+
+    The latents are drawn from a ``torch.Generator`` seeded with ``seed``.
+    """
+    dev = torch.device(device)
+    cfg = model.config
+    recorder = _PositionRecorder(make_coverage_env(env_id, steps))
+    env = SkillEnv(recorder, TorchSkillPolicy(model, dev), cfg.latent_dim, cfg.horizon, latent_bound)
+    gen = torch.Generator().manual_seed(seed)
+    paths = []
+    try:
+        for reset_seed in episode_seeds(seed, episodes):
+            obs, _ = env.reset(seed=reset_seed)
+            done = False
+            while not done:
+                with torch.no_grad():
+                    mean, log_std = model.prior_dist(torch.as_tensor(obs, dtype=torch.float32, device=dev)[None])
+                    z = rsample(mean.cpu(), log_std.cpu(), gen)[0].numpy()
+                obs, _, terminated, truncated, _ = env.step(z)
+                done = terminated or truncated
+            paths.append(recorder.trajectory())
+    finally:
+        env.close()
+    return paths
+
+
+def rollout_random(env_id: str, episodes: int, steps: int, seed: int) -> list[np.ndarray]:
+    """Episodes of uniform random actions in the env's action box (``numpy`` generator from ``seed``)."""
+    recorder = _PositionRecorder(make_coverage_env(env_id, steps))
+    rng = np.random.default_rng([seed, 0xAC7])
+    space = recorder.action_space
+    low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+    paths = []
+    try:
+        for reset_seed in episode_seeds(seed, episodes):
+            recorder.reset(seed=reset_seed)
+            done = False
+            while not done:
+                action = rng.uniform(low, high).astype(np.float32)
+                _, _, terminated, truncated, _ = recorder.step(action)
+                done = terminated or truncated
+            paths.append(recorder.trajectory())
+    finally:
+        recorder.close()
+    return paths
+
+
+def plot_coverage(
+    layout: np.ndarray,
+    sets: dict[str, tuple[list[np.ndarray], np.ndarray, CoverageStats]],
+    title: str,
+    path: str | os.PathLike[str],
+    max_trajectories: int = 20,
+) -> str:
+    """Draw, per set (one row each), its trajectories and its visit-count map; save a PNG to ``path``."""
+    from dcmrl_envs.maze.plot import draw_layout, pyplot
+
+    plt = pyplot()
+    h, w = layout.shape
+    fig, axes = plt.subplots(len(sets), 2, figsize=(11, 5.2 * len(sets)), squeeze=False)
+    vmax = max(float(np.log10(1 + counts.max())) for _, counts, _ in sets.values())
+    for row, (name, (paths, counts, stats)) in zip(axes, sets.items()):
+        ax_t, ax_c = row
+        draw_layout(ax_t, layout)
+        for p in paths[:max_trajectories]:
+            ax_t.plot(p[:, 0], p[:, 1], lw=0.7, alpha=0.8)
+        if paths:
+            ax_t.scatter([paths[0][0, 0]], [paths[0][0, 1]], marker="*", s=160, c="gold", edgecolors="black", zorder=4)
+        ax_t.set_title(
+            f"{name}: {min(len(paths), max_trajectories)} of {len(paths)} episodes, {stats.steps} steps each\n"
+            f"per-episode coverage {stats.per_episode_mean:.3f} +- {stats.per_episode_std:.3f}"
+        )
+        draw_layout(ax_c, layout)
+        shown = np.where(layout == 0, counts, np.nan).astype(float)
+        shown[shown == 0] = np.nan
+        im = ax_c.imshow(
+            np.log10(1 + shown.T), origin="lower", extent=(-0.5, h - 0.5, -0.5, w - 0.5), cmap="viridis",
+            interpolation="nearest", vmin=0.0, vmax=vmax,
+        )  # fmt: skip
+        fig.colorbar(im, ax=ax_c, fraction=0.046, label="log10(1 + visits)")
+        ax_c.set_title(
+            f"{name}: {stats.cells_visited}/{int((layout == 0).sum())} free cells visited (coverage {stats.coverage:.3f})"
+        )
+    fig.suptitle(title)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100)
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+    return os.fspath(path)
+
+
+@dataclass(frozen=True)
+class SkillEvaluation:
+    """What :func:`evaluate_skills` returns (also written to ``coverage.json``)."""
+
+    prior_skills: CoverageStats
+    random: CoverageStats
+    json_path: str
+    png_path: str
+
+
+def evaluate_skills(
+    skills_dir: str | os.PathLike[str],
+    env_id: str,
+    out_dir: str | os.PathLike[str],
+    episodes: int = 20,
+    seed: int = 0,
+    steps: int = 0,
+    latent_bound: float = 4.0,
+    device: str | torch.device = "cpu",
+    overwrite: bool = False,
+) -> SkillEvaluation:
+    """Roll out prior-driven skills and random actions in ``env_id``; write ``coverage.json`` and ``coverage.png``.
+
+    Args:
+        skills_dir: a ``pretrain-skills`` run directory of the maze domain.
+        env_id: a maze env id, e.g. ``DCMRLMaze-train-v0``.
+        out_dir: where the two files go (created if needed).
+        episodes: episodes per set.
+        seed: seeds the episodes' resets (shared by both sets), the prior's latents and the random actions.
+        steps: low-level steps per episode; 0 = the env's registered time limit.
+        latent_bound: the skill env's clip of ``z`` (as in the SPiRL baseline).
+        device: where the skill model runs.
+        overwrite: replace an existing ``coverage.json`` / ``coverage.png``.
+
+    Raises:
+        FileExistsError: ``out_dir`` already holds results and ``overwrite`` is False.
+        CheckpointError: ``skills_dir`` is not a skill run, its checkpoint is unusable, or its
+            skills belong to another domain or do not fit the env's observations / actions.
+        ValueError: bad ``episodes`` / ``steps``, or ``env_id`` is not a maze env.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if steps < 0:
+        raise ValueError(f"steps must be >= 0 (0 = the env's time limit), got {steps}")
+    out_dir = os.fspath(out_dir)
+    json_path, png_path = os.path.join(out_dir, JSON_NAME), os.path.join(out_dir, PNG_NAME)
+    if not overwrite and (os.path.exists(json_path) or os.path.exists(png_path)):
+        raise FileExistsError(
+            f"{out_dir!r} already holds {JSON_NAME} / {PNG_NAME}; pass --overwrite or pick another --out"
+        )
+    steps = steps or default_steps(env_id)
+    dev = resolve_device(device)
+    record = load_config_json(skills_dir)
+    domain = record.get("config", {}).get("domain") if record.get("stage") == SKILL_STAGE else "maze"
+    if domain != "maze":  # checked before loading: another domain's networks have other shapes
+        raise CheckpointError(f"{os.fspath(skills_dir)!r} holds {domain!r} skills; coverage needs maze skills")
+    model, cfg = load_skill_model(skills_dir, dev)  # raises if it is not a skill run
+    probe = make_coverage_env(env_id, steps)
+    layout = np.asarray(probe.unwrapped.layout)
+    obs_shape, act_shape = probe.observation_space.shape, probe.action_space.shape
+    probe.close()
+    if obs_shape != (cfg.obs_dim,) or act_shape != (cfg.action_dim,):
+        raise CheckpointError(
+            f"skills in {os.fspath(skills_dir)!r} take observations ({cfg.obs_dim},) and actions ({cfg.action_dim},); "
+            f"{env_id} has {obs_shape} and {act_shape}"
+        )
+
+    prior_paths = rollout_prior_skills(model, env_id, episodes, steps, seed, latent_bound, dev)
+    random_paths = rollout_random(env_id, episodes, steps, seed)
+    prior_stats, prior_counts = coverage_stats(prior_paths, layout)
+    random_stats, random_counts = coverage_stats(random_paths, layout)
+
+    os.makedirs(out_dir, exist_ok=True)
+    plot_coverage(
+        layout,
+        {
+            "prior skills": (prior_paths, prior_counts, prior_stats),
+            "random actions": (random_paths, random_counts, random_stats),
+        },
+        f"{env_id}: skills {os.path.basename(os.path.abspath(skills_dir))}, seed {seed}",
+        png_path,
+    )
+    result = {
+        "skills": os.path.abspath(os.fspath(skills_dir)),
+        "env": env_id,
+        "episodes": episodes,
+        "steps": steps,
+        "seed": seed,
+        "horizon": cfg.horizon,
+        "latent_bound": latent_bound,
+        "free_cells": int((layout == 0).sum()),
+        "prior_skills": asdict(prior_stats),
+        "random": asdict(random_stats),
+        "coverage_ratio": prior_stats.coverage / random_stats.coverage if random_stats.coverage else None,
+        "per_episode_ratio": (
+            prior_stats.per_episode_mean / random_stats.per_episode_mean if random_stats.per_episode_mean else None
+        ),
+    }
+    atomic_write_bytes(json_path, (json.dumps(result, indent=2) + "\n").encode())
+    return SkillEvaluation(prior_stats, random_stats, json_path, png_path)
