@@ -88,7 +88,9 @@ def cmd_maze(args: argparse.Namespace) -> int:
         max_episode_steps=args.max_episode_steps,
         exclude_families=tuple(args.exclude_families),
     )
-    path, summary = generate_maze_dataset(cfg, args.dataset_id, workers=args.workers, overwrite=args.overwrite)
+    path, summary = generate_maze_dataset(
+        cfg, args.dataset_id, workers=args.workers, overwrite=args.overwrite, progress=not args.no_progress
+    )
     print_summary(path, summary)
     return 0
 
@@ -103,7 +105,9 @@ def cmd_kitchen(args: argparse.Namespace) -> int:
         max_episode_steps=args.max_episode_steps,
         randomize=not args.no_randomize,
     )
-    path, summary = generate_kitchen_dataset(cfg, args.dataset_id, workers=args.workers, overwrite=args.overwrite)
+    path, summary = generate_kitchen_dataset(
+        cfg, args.dataset_id, workers=args.workers, overwrite=args.overwrite, progress=not args.no_progress
+    )
     print_summary(path, summary)
     return 0
 
@@ -163,6 +167,7 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
         help="no episode's goal within the success radius of these families' goals (default: target)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_maze)
 
     from dcmrl_envs.datasets.kitchen import DEFAULT_DATASET_ID as KITCHEN_ID
@@ -185,6 +190,7 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-episode-steps", type=positive_int, default=900, help="time limit per episode (default: 900)")
     p.add_argument("--no-randomize", action="store_true", help="switch off the expert's start-pose/waypoint/speed randomisation")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_kitchen)
 
     p = sub.add_parser("check", help="verify a dcmrl dataset; exits 1 listing the problems if any")

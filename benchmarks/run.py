@@ -1,0 +1,228 @@
+"""Run a benchmark suite: every stage once, in parallel, locally or on a Ray cluster; resume by default.
+
+    python -m benchmarks.run maze-smoke
+    python -m benchmarks.run maze-quick --workers 2 --cpus-per-trial 1
+    python -m benchmarks.run kitchen-paper --backend ray --address auto --cpus-per-trial 4 --gpus-per-trial 0.25 --out /shared/runs
+
+Outputs go to ``--out`` (default ``runs/benchmarks/SUITE``): one folder per stage, named by a hash
+of its configuration, with ``stage.json``, the command's own output in ``run/`` and ``DONE.json``
+once finished (``FAILED.txt`` with the traceback if it failed). A rerun skips finished stages and
+reruns failed or interrupted ones; ``--no-resume`` starts from scratch. Then run
+``python -m benchmarks.report OUT`` for the tables and plots (``--report`` does it at the end).
+
+``local`` runs stages in a process pool (in this process when ``--workers 1``) without importing
+Ray. ``ray`` runs the same stage function as Ray tasks with ``--cpus-per-trial`` /
+``--gpus-per-trial`` resources; ``--address`` joins an existing cluster (``auto`` or ``HOST:PORT``),
+otherwise a local Ray instance is started and stopped. On a cluster, ``--out`` and this repository
+must be on storage that every node sees at the same path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import multiprocessing as mp
+import shutil
+import sys
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Optional
+
+from benchmarks.stages import DONE, FAILED, STAGE, Stage, plan, run_stage, write_json_atomic
+from benchmarks.suite import SuiteError, load_suite
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+class InlineExecutor:
+    """Runs each submitted call at once in this process (``--workers 1``): simple to debug and test."""
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
+        future: cf.Future = cf.Future()
+        try:
+            future.set_result(fn(*args))
+        except BaseException as err:  # noqa: BLE001 - reported per stage
+            if isinstance(err, KeyboardInterrupt):
+                raise
+            future.set_exception(err)
+        return future
+
+    def shutdown(self) -> None:
+        pass
+
+
+class RayExecutor:
+    """Submits calls as Ray tasks with per-trial resources; futures come from ``ObjectRef.future()``."""
+
+    def __init__(self, address: Optional[str], cpus: float, gpus: float, workers: int) -> None:
+        import ray
+
+        self.ray = ray
+        self.started = not ray.is_initialized()
+        if self.started:
+            runtime_env = {"env_vars": {"PYTHONPATH": str(REPO)}}
+            if address:
+                ray.init(address=address, runtime_env=runtime_env, log_to_driver=False)
+            else:
+                ray.init(num_cpus=max(1, int(workers * cpus)), num_gpus=None, runtime_env=runtime_env,
+                         include_dashboard=False, log_to_driver=False)
+        self.remote = ray.remote(num_cpus=cpus, num_gpus=gpus, max_retries=0)(run_stage)
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
+        assert fn is run_stage
+        return self.remote.remote(*args).future()
+
+    def shutdown(self) -> None:
+        if self.started:
+            self.ray.shutdown()
+
+
+def _pool(workers: int) -> cf.ProcessPoolExecutor:
+    return cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+
+
+def execute(
+    stages: list[Stage],
+    out: Path,
+    executor: Any,
+    workers: int,
+    threads: int = 0,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run the stages that are not done yet, each once its inputs are; returns counts and failures."""
+    from tqdm.auto import tqdm
+
+    by_key = {s.key: s for s in stages}
+    done = {s.key for s in stages if (out / s.dir / DONE).exists()}
+    skipped = len(done)
+    pending = [s for s in stages if s.key not in done]
+    failed: dict[str, str] = {}
+    running: dict[cf.Future, Stage] = {}
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(stages), initial=skipped, unit="stage", desc="stages", disable=not progress, dynamic_ncols=True)
+
+    def show() -> None:
+        bar.set_postfix(done=len(done), running=len(running), failed=len(failed), refresh=True)
+
+    def finish(future: cf.Future, stage: Stage) -> None:
+        folder = out / stage.dir
+        try:
+            result = future.result()
+        except Exception as err:  # noqa: BLE001 - one stage's failure must not stop the others
+            failed[stage.key] = f"{type(err).__name__}: {err}"
+            (folder / FAILED).write_text("".join(traceback.format_exception(err)))
+            tqdm.write(f"FAILED {stage.label}: {failed[stage.key]}")
+        else:
+            write_json_atomic(folder / DONE, result)
+            done.add(stage.key)
+        bar.update(1)
+        show()
+
+    try:
+        while pending or running:
+            for stage in list(pending):
+                if any(d in failed for d in stage.deps):
+                    failed[stage.key] = "an input stage failed"
+                    pending.remove(stage)
+                    bar.update(1)
+                elif all(d in done for d in stage.deps) and len(running) < workers:
+                    folder = out / stage.dir
+                    folder.mkdir(parents=True, exist_ok=True)
+                    (folder / FAILED).unlink(missing_ok=True)
+                    write_json_atomic(folder / STAGE, stage.config)
+                    inputs = {by_key[d].kind: str(out / by_key[d].dir) for d in stage.deps}
+                    pending.remove(stage)
+                    future = executor.submit(run_stage, stage.config, str(folder), inputs, threads)
+                    running[future] = stage
+                    show()
+                    if future.done():  # the inline executor
+                        finish(future, running.pop(future))
+            if not running:
+                if pending:  # inputs neither done nor failed nor running cannot happen in a DAG
+                    raise RuntimeError(f"stages cannot start: {[s.label for s in pending]}")
+                break
+            finished, _ = cf.wait(list(running), return_when=cf.FIRST_COMPLETED)
+            for future in finished:
+                finish(future, running.pop(future))
+    finally:
+        bar.close()
+    return {
+        "stages": len(stages),
+        "skipped": skipped,
+        "ran": len(done) - skipped,
+        "failed": {by_key[k].label: why for k, why in failed.items()},
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("suite", help="a suite name (benchmarks/suites/NAME.yaml) or a path to a suite file")
+    parser.add_argument("--out", default=None, help="output folder (default: runs/benchmarks/SUITE)")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local", help="where stages run (default: local)")
+    parser.add_argument("--workers", type=int, default=1, help="stages at a time (default: 1, in this process)")
+    parser.add_argument("--address", default=None, help="Ray cluster address (auto or HOST:PORT); default: a local Ray")
+    parser.add_argument("--cpus-per-trial", type=float, default=1.0, help="CPUs per stage; also torch's threads (default: 1)")
+    parser.add_argument("--gpus-per-trial", type=float, default=0.0, help="GPUs per stage, Ray only (default: 0)")
+    parser.add_argument("--no-resume", action="store_true", help="delete the output folder first and run everything")
+    parser.add_argument("--dry-run", action="store_true", help="list the stages and whether they are done; run nothing")
+    parser.add_argument("--report", action="store_true", help="write the report (python -m benchmarks.report) at the end")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.workers < 1 or args.cpus_per_trial <= 0 or args.gpus_per_trial < 0:
+        print("benchmarks.run: error: --workers >= 1, --cpus-per-trial > 0, --gpus-per-trial >= 0", file=sys.stderr)
+        return 2
+    if args.backend == "local" and (args.address or args.gpus_per_trial):
+        print("benchmarks.run: error: --address and --gpus-per-trial need --backend ray", file=sys.stderr)
+        return 2
+    try:
+        suite = load_suite(args.suite)
+    except SuiteError as err:
+        print(f"benchmarks.run: error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out or f"runs/benchmarks/{suite.name}")
+    if args.no_resume and out.exists():
+        shutil.rmtree(out)
+    stages = plan(suite)
+    if args.dry_run:
+        for s in stages:
+            state = "done" if (out / s.dir / DONE).exists() else "failed" if (out / s.dir / FAILED).exists() else "todo"
+            print(f"{state:<6} {s.label}")
+        return 0
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "suite.json", suite.as_dict())
+    threads = max(1, int(args.cpus_per_trial))
+    if args.backend == "ray":
+        executor: Any = RayExecutor(args.address, args.cpus_per_trial, args.gpus_per_trial, args.workers)
+    elif args.workers == 1:
+        executor = InlineExecutor()
+    else:
+        executor = _pool(args.workers)
+    try:
+        summary = execute(stages, out, executor, args.workers, threads=threads, progress=not args.no_progress)
+    finally:
+        executor.shutdown()
+    write_json_atomic(out / "run_summary.json", summary)
+    print(
+        f"{suite.name}: {summary['ran']} stage(s) run, {summary['skipped']} already done, "
+        f"{len(summary['failed'])} failed, {summary['seconds']:.1f} s; outputs in {out}"
+    )
+    for label, why in summary["failed"].items():
+        print(f"  failed: {label}: {why}")
+    if args.report:
+        from benchmarks.report import main as report_main
+
+        report_main([str(out)])
+    return 1 if summary["failed"] else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,182 @@
+"""The stages of a benchmark suite and the one function that runs any of them.
+
+A suite expands into a graph of stages, each run once and shared by everything downstream:
+
+    dataset  ->  skills  ->  meta-train (simpl, dcmrl and variants; per seed)  ->  trials
+                        \\->  trials of spirl                     sac trials need nothing
+
+Each stage's folder is named by a hash of its configuration (and of its inputs' hashes), so a
+rerun finds finished stages by their ``DONE`` file and skips them, a stage whose configuration
+changed gets a new folder, and a crashed or killed stage (no ``DONE``) is run again on its own.
+:func:`run_stage` is a plain module-level function of JSON-like arguments, so the same call runs
+in-process, in a process pool or as a Ray task.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+from benchmarks.suite import META_METHODS, Suite
+
+DATASET_IDS = {"maze": "dcmrl/maze-planner-v0", "kitchen": "dcmrl/kitchen-scripted-v0"}
+DONE = "DONE.json"
+FAILED = "FAILED.txt"
+STAGE = "stage.json"
+RUN = "run"  # the folder handed to the command as --out
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One unit of work: ``kind`` is dataset | skills | meta | trial; ``deps`` are stage keys."""
+
+    kind: str
+    key: str
+    dir: str  # relative to the suite's output folder
+    config: dict[str, Any]
+    deps: tuple[str, ...] = ()
+
+    @property
+    def label(self) -> str:
+        return self.dir
+
+
+def _key(config: dict[str, Any]) -> str:
+    return hashlib.sha1(json.dumps(config, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def plan(suite: Suite) -> list[Stage]:
+    """The stages of ``suite`` in dependency order (each stage after its inputs)."""
+    stages: list[Stage] = []
+
+    def add(kind: str, name: str, config: dict[str, Any], deps: tuple[Stage, ...] = ()) -> Stage:
+        full = {"kind": kind, **config, "inputs": [d.key for d in deps]}
+        key = _key(full)
+        stage = Stage(kind=kind, key=key, dir=f"{kind}/{name}-{key}", config=full, deps=tuple(d.key for d in deps))
+        stages.append(stage)
+        return stage
+
+    bases = {m.method for m in suite.methods}
+    needs_skills = bool(bases & {"spirl", *META_METHODS})
+    dataset = skills = None
+    if needs_skills:
+        dataset = add("dataset", suite.domain, {"domain": suite.domain, "options": suite.dataset})
+        skills = add(
+            "skills", f"{suite.domain}-{suite.preset}",
+            {"domain": suite.domain, "preset": suite.preset, "seed": suite.skills_seed},
+            (dataset,),
+        )
+    metas: dict[tuple[str, int], Stage] = {}
+    for method in suite.methods:
+        if method.method not in META_METHODS:
+            continue
+        for seed in suite.seeds:
+            metas[method.name, seed] = add(
+                "meta", f"{method.name}-seed{seed}",
+                {"method": method.method, "args": list(method.args), "env": suite.meta_env(method),
+                 "preset": suite.preset, "seed": seed},
+                (skills,),  # type: ignore[arg-type]
+            )
+    for method in suite.methods:
+        for target in suite.targets:
+            for task in target.tasks:
+                for seed in suite.seeds:
+                    config = {
+                        "method": method.method, "name": method.name, "args": list(method.args),
+                        "env": target.env, "task": task, "seed": seed, "preset": suite.preset,
+                        "episodes": suite.episodes, "domain": suite.domain,
+                    }
+                    if method.method in META_METHODS:
+                        config["condition_episodes"] = suite.condition_episodes
+                        deps: tuple[Stage, ...] = (metas[method.name, seed],)
+                    elif method.method == "spirl":
+                        deps = (skills,)  # type: ignore[assignment]
+                    else:
+                        deps = ()
+                    add("trial", f"{method.name}/{target.env}/task{task}-seed{seed}", config, deps)
+    return stages
+
+
+# ---------------------------------------------------------------------------------------------- running
+def _call(main: Any, argv: list[str], what: str) -> None:
+    rc = main(argv)
+    if rc != 0:
+        raise RuntimeError(f"{what} exited with status {rc}: {' '.join(argv)}")
+
+
+def _set_env(name: str, value: Optional[str]) -> Optional[str]:
+    old = os.environ.get(name)
+    if value is None:
+        os.environ.pop(name, None)
+    else:
+        os.environ[name] = value
+    return old
+
+
+def run_stage(config: dict[str, Any], stage_dir: str, input_dirs: dict[str, str], threads: int = 0) -> dict[str, Any]:
+    """Run one stage into ``stage_dir`` (its command writes into ``stage_dir/run``).
+
+    ``input_dirs`` maps the kind of each input stage (dataset, skills, meta) to its folder.
+    Returns a small JSON summary (wall time). Raises if the stage's command fails.
+    """
+    from dcmrl_agent.cli import main as agent_main
+    from dcmrl_envs.cli import main as envs_main
+
+    t0 = time.perf_counter()
+    stage = Path(stage_dir)
+    run = stage / RUN
+    kind = config["kind"]
+    resumable = kind in ("skills", "meta")
+    if run.exists() and not resumable:
+        shutil.rmtree(run)  # an interrupted earlier attempt: start it over
+    common = ["--seed", str(config.get("seed", 0)), "--out", str(run), "--no-progress"]
+    if threads:
+        common += ["--threads", str(threads)]
+    if resumable and run.exists():
+        common.append("--resume")
+    minari_dir = str(Path(input_dirs.get("dataset", stage_dir)) / "minari")
+    old = _set_env("MINARI_DATASETS_PATH", minari_dir)
+    try:
+        if kind == "dataset":
+            domain, options = config["domain"], config["options"]
+            argv = [domain, "--dataset-id", DATASET_IDS[domain], "--overwrite", "--no-progress"]
+            for name, value in options.items():
+                argv += [f"--{name.replace('_', '-')}", str(value)]
+            _call(envs_main, argv, f"dcmrl-datasets {domain}")
+        elif kind == "skills":
+            _call(agent_main, ["pretrain-skills", "--dataset", DATASET_IDS[config["domain"]], "--preset", config["preset"], *common], "pretrain-skills")
+        elif kind == "meta":
+            skills = str(Path(input_dirs["skills"]) / RUN)
+            argv = ["meta-train", "--env", config["env"], "--skills", skills, "--preset", config["preset"], *common]
+            if config["method"] == "simpl":
+                argv += ["--no-contrastive", "--no-gqvae"]
+            _call(agent_main, argv + list(config["args"]), "meta-train")
+        elif kind == "trial":
+            method = config["method"]
+            task = ["--env", config["env"], "--task", str(config["task"]), "--episodes", str(config["episodes"])]
+            if method == "sac":
+                argv = ["baseline", "sac", *task, "--preset", config["preset"], *common, *config["args"]]
+            elif method == "spirl":
+                skills = str(Path(input_dirs["skills"]) / RUN)
+                argv = ["baseline", "spirl", *task, "--skills", skills, "--preset", config["preset"], *common, *config["args"]]
+            else:  # a meta method's args went to its meta-training; adaptation follows the meta run's config
+                meta = str(Path(input_dirs["meta"]) / RUN)
+                argv = ["adapt", "--meta", meta, *task, "--condition-episodes", str(config["condition_episodes"]), *common]
+            _call(agent_main, argv, f"{method} trial")
+        else:
+            raise ValueError(f"unknown stage kind {kind!r}")
+    finally:
+        _set_env("MINARI_DATASETS_PATH", old)
+    return {"seconds": time.perf_counter() - t0}
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)

@@ -1,0 +1,218 @@
+"""Benchmark suites: YAML files under ``benchmarks/suites/`` naming what to compare, on what, how long.
+
+A suite (every field checked, errors name the field)::
+
+    name: maze-quick
+    domain: maze                      # maze | kitchen
+    preset: quick                     # agent preset of every stage: smoke | quick | paper
+    dataset: {preset: quick, seed: 0} # generator options (maze: preset | steps | episodes; kitchen: episodes)
+    skills_seed: 0                    # one skill pre-training shared by every method and seed
+    meta_train_env: DCMRLMaze-train10-v0
+    targets:                          # or the shorthand  target_env: ID  +  tasks: [...]
+      - {env: DCMRLMaze-target-v0, tasks: [0, 1, 2]}
+    seeds: [0, 1]
+    episodes: 50                      # target-task episodes per trial (conditioning episodes included)
+    condition_episodes: 20            # DCMRL / SiMPL: episodes that condition the meta-trained policy
+    methods:                          # sac | spirl | simpl | dcmrl, or a variant:
+      - sac
+      - dcmrl
+      - {name: dcmrl-no-gqvae, method: dcmrl, args: [--no-gqvae]}
+      - {name: dcmrl-40-tasks, method: dcmrl, meta_train_env: DCMRLMaze-train-v0}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Union
+
+SUITES_DIR = Path(__file__).parent / "suites"
+BASE_METHODS = ("sac", "spirl", "simpl", "dcmrl")
+META_METHODS = ("simpl", "dcmrl")  # methods with a meta-training stage
+PRESETS = ("smoke", "quick", "paper")
+DOMAINS = ("maze", "kitchen")
+
+
+class SuiteError(ValueError):
+    """A suite file is malformed; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Method:
+    """One compared method: a base method plus its options."""
+
+    name: str
+    method: str
+    args: tuple[str, ...] = ()
+    meta_train_env: Optional[str] = None  # overrides the suite's (meta methods only)
+
+
+@dataclass(frozen=True)
+class Target:
+    env: str
+    tasks: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    domain: str
+    preset: str
+    dataset: dict[str, Any]
+    meta_train_env: str
+    targets: tuple[Target, ...]
+    seeds: tuple[int, ...]
+    episodes: int
+    methods: tuple[Method, ...]
+    condition_episodes: int = 20
+    skills_seed: int = 0
+    description: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def meta_env(self, method: Method) -> str:
+        return method.meta_train_env or self.meta_train_env
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _need(data: dict, key: str, kind: Union[type, tuple[type, ...]], where: str = "") -> Any:
+    name = f"{where}{key}"
+    if key not in data:
+        raise SuiteError(f"missing field '{name}'")
+    value = data[key]
+    if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
+        kinds = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+        raise SuiteError(f"field '{name}' must be {kinds}, got {value!r}")
+    return value
+
+
+def _int_list(value: Any, name: str) -> tuple[int, ...]:
+    if not isinstance(value, list) or not value or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value):
+        raise SuiteError(f"field '{name}' must be a non-empty list of non-negative integers, got {value!r}")
+    if len(set(value)) != len(value):
+        raise SuiteError(f"field '{name}' lists a value twice: {value!r}")
+    return tuple(value)
+
+
+def _env_id(value: Any, name: str, domain: str) -> str:
+    import dcmrl_envs
+
+    known = dcmrl_envs.MAZE_IDS if domain == "maze" else dcmrl_envs.KITCHEN_IDS
+    if value not in known:
+        raise SuiteError(f"field '{name}' must be a {domain} env id ({', '.join(known)}), got {value!r}")
+    return value
+
+
+def _method(entry: Any, k: int, domain: str) -> Method:
+    where = f"methods[{k}]"
+    if isinstance(entry, str):
+        entry = {"name": entry, "method": entry}
+    if not isinstance(entry, dict):
+        raise SuiteError(f"field '{where}' must be a method name or a mapping, got {entry!r}")
+    unknown = set(entry) - {"name", "method", "args", "meta_train_env"}
+    if unknown:
+        raise SuiteError(f"field '{where}' has unknown key(s) {sorted(unknown)}")
+    method = _need(entry, "method", str, f"{where}.")
+    if method not in BASE_METHODS:
+        raise SuiteError(f"field '{where}.method' must be one of {', '.join(BASE_METHODS)}, got {method!r}")
+    name = entry.get("name", method)
+    if not isinstance(name, str) or not name or "/" in name:
+        raise SuiteError(f"field '{where}.name' must be a non-empty name without '/', got {name!r}")
+    args = entry.get("args", [])
+    if not isinstance(args, list) or not all(isinstance(a, str) for a in args):
+        raise SuiteError(f"field '{where}.args' must be a list of strings, got {args!r}")
+    meta_env = entry.get("meta_train_env")
+    if meta_env is not None:
+        if method not in META_METHODS:
+            raise SuiteError(f"field '{where}.meta_train_env' only applies to {', '.join(META_METHODS)}")
+        _env_id(meta_env, f"{where}.meta_train_env", domain)
+    return Method(name=name, method=method, args=tuple(args), meta_train_env=meta_env)
+
+
+def parse_suite(data: Any, source: str = "<suite>") -> Suite:
+    """Validate a suite mapping (as read from YAML)."""
+    if not isinstance(data, dict):
+        raise SuiteError(f"{source}: a suite must be a mapping of fields, got {type(data).__name__}")
+    known = {f.name for f in dataclasses.fields(Suite)} | {"target_env", "tasks"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise SuiteError(f"{source}: unknown field(s) {unknown}")
+    try:
+        name = _need(data, "name", str)
+        domain = _need(data, "domain", str)
+        if domain not in DOMAINS:
+            raise SuiteError(f"field 'domain' must be one of {', '.join(DOMAINS)}, got {domain!r}")
+        preset = _need(data, "preset", str)
+        if preset not in PRESETS:
+            raise SuiteError(f"field 'preset' must be one of {', '.join(PRESETS)}, got {preset!r}")
+        dataset = _need(data, "dataset", dict)
+        meta_train_env = _env_id(_need(data, "meta_train_env", str), "meta_train_env", domain)
+        if "targets" in data:
+            if "target_env" in data or "tasks" in data:
+                raise SuiteError("give either 'targets' or 'target_env' with 'tasks', not both")
+            raw = _need(data, "targets", list)
+            if not raw:
+                raise SuiteError("field 'targets' must list at least one target")
+            targets = []
+            for k, t in enumerate(raw):
+                if not isinstance(t, dict):
+                    raise SuiteError(f"field 'targets[{k}]' must be a mapping with 'env' and 'tasks'")
+                env = _env_id(_need(t, "env", str, f"targets[{k}]."), f"targets[{k}].env", domain)
+                targets.append(Target(env, _int_list(t.get("tasks"), f"targets[{k}].tasks")))
+        else:
+            env = _env_id(_need(data, "target_env", str), "target_env", domain)
+            targets = [Target(env, _int_list(data.get("tasks"), "tasks"))]
+        seeds = _int_list(data.get("seeds"), "seeds")
+        episodes = _need(data, "episodes", int)
+        if episodes < 1:
+            raise SuiteError(f"field 'episodes' must be positive, got {episodes}")
+        condition = data.get("condition_episodes", 20)
+        if not isinstance(condition, int) or isinstance(condition, bool) or not 0 <= condition < episodes:
+            raise SuiteError(f"field 'condition_episodes' must be an integer in [0, episodes), got {condition!r}")
+        skills_seed = data.get("skills_seed", 0)
+        if not isinstance(skills_seed, int) or isinstance(skills_seed, bool):
+            raise SuiteError(f"field 'skills_seed' must be an integer, got {skills_seed!r}")
+        methods = tuple(_method(m, k, domain) for k, m in enumerate(_need(data, "methods", list)))
+        if not methods:
+            raise SuiteError("field 'methods' must list at least one method")
+        names = [m.name for m in methods]
+        if len(set(names)) != len(names):
+            raise SuiteError(f"field 'methods' repeats a name: {names}")
+        description = data.get("description", "")
+        if not isinstance(description, str):
+            raise SuiteError("field 'description' must be a string")
+    except SuiteError as err:
+        raise SuiteError(f"{source}: {err}") from None
+    return Suite(
+        name=name,
+        domain=domain,
+        preset=preset,
+        dataset=dict(dataset),
+        meta_train_env=meta_train_env,
+        targets=tuple(targets),
+        seeds=seeds,
+        episodes=episodes,
+        methods=methods,
+        condition_episodes=condition,
+        skills_seed=skills_seed,
+        description=description,
+    )
+
+
+def load_suite(name_or_path: str) -> Suite:
+    """Load a suite by name (``benchmarks/suites/NAME.yaml``) or by path."""
+    import yaml
+
+    path = Path(name_or_path)
+    if not path.exists():
+        path = SUITES_DIR / f"{name_or_path}.yaml"
+    if not path.exists():
+        known = sorted(p.stem for p in SUITES_DIR.glob("*.yaml"))
+        raise SuiteError(f"no suite {name_or_path!r}: not a file, and not one of {', '.join(known)}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise SuiteError(f"{path}: not valid YAML: {err}") from None
+    return parse_suite(data, source=str(path))

@@ -1,0 +1,12 @@
+name: maze-quick
+description: CPU-sized maze comparison (quick presets) on 3 target tasks and 2 seeds.
+domain: maze
+preset: quick
+dataset: {preset: quick, seed: 0}
+meta_train_env: DCMRLMaze-train10-v0
+target_env: DCMRLMaze-target-v0
+tasks: [0, 1, 2]
+seeds: [0, 1]
+episodes: 50
+condition_episodes: 20
+methods: [sac, spirl, simpl, dcmrl]
