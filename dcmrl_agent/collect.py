@@ -1,0 +1,212 @@
+"""Hierarchical rollouts of many tasks in lockstep (the batched collector of meta-training).
+
+One call of :func:`collect_episodes` runs one episode in each of ``n`` envs (usually one env per
+task) *together*: every env starts at the same time, so all active envs reach a skill boundary at
+the same low-level step. At each skill boundary the high-level policy is evaluated **once** for
+all active envs, and at every low-level step the closed-loop skill policy is evaluated **once**
+for all active envs; episodes that end (termination or truncation) drop out of the batch while
+the others go on.
+
+What a run returns, per env: the high-level transitions ``(s, z, r, terminated, s')`` (``s`` the
+state at the skill's start, ``z`` the executed skill latent, ``r`` the reward summed over the
+skill's low-level steps, ``s'`` the state after its last step) and the episode's statistics
+(return, success, low-level and high-level length).
+
+Randomness: the skill ``z = mean + std * eps`` is sampled *by the collector*, with ``eps`` drawn from
+a per-episode ``np.random.Generator`` seeded by that episode's seed (the same seed resets the
+env). An episode is thus a function of its seed and of the policies only, whichever envs it runs
+beside: :func:`collect_sequential` (one env at a time, batch size 1) gives the same transitions as
+:func:`collect_episodes` up to floating-point differences of batched matrix products (a test checks
+they agree).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+#: ``(obs (B, obs_dim) float32 tensor, env_index (B,) int64 array) -> (mean, log_std)`` of the skill Gaussian
+HighPolicyFn = Callable[[torch.Tensor, np.ndarray], tuple[torch.Tensor, torch.Tensor]]
+#: ``(obs (B, obs_dim), z (B, latent_dim)) -> actions (B, action_dim)``, float32 tensors
+SkillPolicyFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class EpisodeResult:
+    """One finished episode of one env and its high-level transitions.
+
+    Attributes:
+        obs, skills, rewards, terminated, next_obs: the high-level transitions, ``(n, obs_dim)``,
+            ``(n, latent_dim)``, ``(n,)``, ``(n,)`` (1.0 where the env terminated: no bootstrap),
+            ``(n, obs_dim)``; float32.
+        ret: the episode's return (sum of low-level rewards).
+        success: ``info["success"]`` (or ``is_success``) of the last step.
+        length: low-level steps.
+        info: the last step's ``info``.
+    """
+
+    obs: np.ndarray
+    skills: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    next_obs: np.ndarray
+    ret: float
+    success: bool
+    length: int
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def high_level_steps(self) -> int:
+        return int(self.rewards.shape[0])
+
+
+def _success(info: dict[str, Any]) -> bool:
+    return bool(info.get("is_success", info.get("success", False)))
+
+
+@torch.inference_mode()
+def collect_episodes(
+    envs: Sequence[gym.Env],
+    high_policy: HighPolicyFn,
+    skill_policy: SkillPolicyFn,
+    seeds: Sequence[int],
+    horizon: int,
+    latent_bound: float = 4.0,
+    reset_options: Optional[Sequence[Optional[dict[str, Any]]]] = None,
+    deterministic: bool = False,
+    max_steps: int = 0,
+    device: str | torch.device = "cpu",
+) -> list[EpisodeResult]:
+    """Run one episode in every env of ``envs`` in lockstep; return one :class:`EpisodeResult` per env.
+
+    Args:
+        envs: the low-level envs (flat ``Box`` observations); env ``i`` is reset with
+            ``seed=seeds[i]`` and ``options=reset_options[i]`` (e.g. ``{"task_id": k}``).
+        high_policy: the skill Gaussian of the active envs, evaluated once per skill boundary.
+        skill_policy: the low-level action of the active envs, evaluated once per low-level step.
+        seeds: one per env: the env's reset seed and the seed of its skill-sampling noise.
+        horizon: low-level steps per skill (H).
+        latent_bound: sampled skills are clipped to ``[-latent_bound, latent_bound]``.
+        deterministic: use the skill Gaussian's mean (no noise).
+        max_steps: truncate every episode after this many low-level steps (0 = the envs' own limits).
+        device: where the policies' inputs are put.
+    """
+    n = len(envs)
+    if len(seeds) != n:
+        raise ValueError(f"{n} envs but {len(seeds)} seeds")
+    options = list(reset_options) if reset_options is not None else [None] * n
+    dev = torch.device(device)
+    noise = [np.random.default_rng(int(s)) for s in seeds]
+
+    # ---- reset every env
+    first = [env.reset(seed=int(s), options=o)[0] for env, s, o in zip(envs, seeds, options)]
+    obs = np.stack([np.asarray(o, dtype=np.float32) for o in first])
+    latent_dim: Optional[int] = None
+    z = np.zeros((n, 0), dtype=np.float32)
+    skill_start = obs.copy()
+    skill_reward = np.zeros(n)
+    active = np.ones(n, dtype=bool)
+    lengths = np.zeros(n, dtype=np.int64)
+    returns = np.zeros(n)
+    infos: list[dict[str, Any]] = [{} for _ in range(n)]
+    records: list[dict[str, list[Any]]] = [{"obs": [], "skills": [], "rewards": [], "terminated": [], "next_obs": []} for _ in range(n)]
+    t_in_skill = 0
+
+    while active.any():
+        idx = np.flatnonzero(active)
+        # ---- skill boundary: one high-level forward pass for every active env
+        if t_in_skill == 0:
+            mean, log_std = high_policy(torch.as_tensor(obs[idx], device=dev), idx)
+            mean_np = mean.float().cpu().numpy()
+            if latent_dim is None:
+                latent_dim = mean_np.shape[-1]
+                z = np.zeros((n, latent_dim), dtype=np.float32)
+            if deterministic:
+                sample = mean_np
+            else:
+                std_np = log_std.float().exp().cpu().numpy()
+                eps = np.stack([noise[i].standard_normal(latent_dim, dtype=np.float32) for i in idx])
+                sample = mean_np + std_np * eps
+            z[idx] = np.clip(sample, -latent_bound, latent_bound)
+            skill_start[idx] = obs[idx]
+            skill_reward[idx] = 0.0
+
+        # ---- one low-level forward pass for every active env, then one step of each
+        actions = skill_policy(torch.as_tensor(obs[idx], device=dev), torch.as_tensor(z[idx], device=dev))
+        actions_np = actions.float().cpu().numpy()
+        t_in_skill += 1
+        for j, i in enumerate(idx.tolist()):
+            next_obs, reward, terminated, truncated, info = envs[i].step(actions_np[j])
+            lengths[i] += 1
+            returns[i] += float(reward)
+            skill_reward[i] += float(reward)
+            obs[i] = next_obs
+            if max_steps and lengths[i] >= max_steps:
+                truncated = True
+            ended = bool(terminated or truncated)
+            if ended or t_in_skill == horizon:
+                rec = records[i]
+                rec["obs"].append(skill_start[i].copy())
+                rec["skills"].append(z[i].copy())
+                rec["rewards"].append(skill_reward[i])
+                rec["terminated"].append(float(bool(terminated)))
+                rec["next_obs"].append(obs[i].copy())
+            if ended:
+                active[i] = False
+                infos[i] = dict(info)
+        if t_in_skill == horizon:
+            t_in_skill = 0
+
+    obs_dim = obs.shape[1]
+    results = []
+    for i in range(n):
+        rec = records[i]
+        results.append(
+            EpisodeResult(
+                obs=np.asarray(rec["obs"], dtype=np.float32).reshape(-1, obs_dim),
+                skills=np.asarray(rec["skills"], dtype=np.float32).reshape(-1, latent_dim or 0),
+                rewards=np.asarray(rec["rewards"], dtype=np.float32),
+                terminated=np.asarray(rec["terminated"], dtype=np.float32),
+                next_obs=np.asarray(rec["next_obs"], dtype=np.float32).reshape(-1, obs_dim),
+                ret=float(returns[i]),
+                success=_success(infos[i]),
+                length=int(lengths[i]),
+                info=infos[i],
+            )
+        )
+    return results
+
+
+def collect_sequential(
+    envs: Sequence[gym.Env],
+    high_policy: HighPolicyFn,
+    skill_policy: SkillPolicyFn,
+    seeds: Sequence[int],
+    horizon: int,
+    latent_bound: float = 4.0,
+    reset_options: Optional[Sequence[Optional[dict[str, Any]]]] = None,
+    deterministic: bool = False,
+    max_steps: int = 0,
+    device: str | torch.device = "cpu",
+) -> list[EpisodeResult]:
+    """The one-env-at-a-time reference of :func:`collect_episodes` (same arguments, same results).
+
+    Runs the episodes one after the other, each with batch size 1; ``high_policy`` still receives
+    the env's index in ``envs``.
+    """
+    options = list(reset_options) if reset_options is not None else [None] * len(envs)
+    results = []
+    for i, env in enumerate(envs):
+
+        def one(obs: torch.Tensor, _idx: np.ndarray, i: int = i) -> tuple[torch.Tensor, torch.Tensor]:
+            return high_policy(obs, np.array([i]))
+
+        results += collect_episodes(
+            [env], one, skill_policy, [seeds[i]], horizon, latent_bound, [options[i]], deterministic, max_steps, device
+        )
+    return results
