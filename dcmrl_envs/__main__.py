@@ -1,3 +1,5 @@
-from dcmrl_envs.cli import main
 import sys
+
+from dcmrl_envs.cli import main
+
 sys.exit(main())

@@ -8,8 +8,9 @@ pins one (the Meta-World task-sampling convention, with Gymnasium seeding).
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any, Optional
 
 import numpy as np
 
