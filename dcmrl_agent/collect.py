@@ -69,6 +69,30 @@ def _success(info: dict[str, Any]) -> bool:
     return bool(info.get("is_success", info.get("success", False)))
 
 
+#: wrappers that only count, check or order calls: the collector may step the env beneath them
+_BOOKKEEPING_WRAPPERS = (gym.wrappers.TimeLimit, gym.wrappers.OrderEnforcing, gym.wrappers.PassiveEnvChecker)
+
+
+def fast_step_target(env: gym.Env) -> tuple[gym.Env, int]:
+    """The env to step and the time limit to enforce, skipping pure bookkeeping wrappers.
+
+    ``gym.make`` wraps an env in ``TimeLimit(OrderEnforcing(PassiveEnvChecker(env)))``; each layer
+    costs a few microseconds per step, a large share of a 20-microsecond maze step. When every
+    wrapper of ``env`` is one of these, the collector steps ``env.unwrapped`` and enforces the
+    ``TimeLimit``'s limit itself (same transitions, same truncation). Otherwise (any other wrapper,
+    e.g. one that changes observations) it steps ``env`` itself and the limit returned is 0.
+    """
+    limit = 0
+    inner = env
+    while isinstance(inner, gym.Wrapper):
+        if not isinstance(inner, _BOOKKEEPING_WRAPPERS):
+            return env, 0
+        if isinstance(inner, gym.wrappers.TimeLimit):
+            limit = int(inner._max_episode_steps) if limit == 0 else min(limit, int(inner._max_episode_steps))
+        inner = inner.env
+    return inner, limit
+
+
 @torch.inference_mode()
 def collect_episodes(
     envs: Sequence[gym.Env],
@@ -103,25 +127,33 @@ def collect_episodes(
     dev = torch.device(device)
     noise = [np.random.default_rng(int(s)) for s in seeds]
 
-    # ---- reset every env
+    # ---- reset every env (through its wrappers); step the env beneath bookkeeping wrappers
     first = [env.reset(seed=int(s), options=o)[0] for env, s, o in zip(envs, seeds, options)]
+    targets = [fast_step_target(env) for env in envs]
+    step_fns = [t.step for t, _ in targets]
+    limits = np.array([min(lim, max_steps) if lim and max_steps else (lim or max_steps) for _, lim in targets])
     obs = np.stack([np.asarray(o, dtype=np.float32) for o in first])
     latent_dim: Optional[int] = None
     z = np.zeros((n, 0), dtype=np.float32)
     skill_start = obs.copy()
-    skill_reward = np.zeros(n)
-    active = np.ones(n, dtype=bool)
-    lengths = np.zeros(n, dtype=np.int64)
-    returns = np.zeros(n)
+    # per-env scalars as Python lists: cheaper than numpy scalars in the inner loop
+    skill_reward = [0.0] * n
+    lengths = [0] * n
+    returns = [0.0] * n
+    limit = [int(x) for x in limits]
     infos: list[dict[str, Any]] = [{} for _ in range(n)]
     records: list[dict[str, list[Any]]] = [{"obs": [], "skills": [], "rewards": [], "terminated": [], "next_obs": []} for _ in range(n)]
+    active = list(range(n))
     t_in_skill = 0
+    z_in: Optional[torch.Tensor] = None
 
-    while active.any():
-        idx = np.flatnonzero(active)
+    while active:
+        idx = np.asarray(active)
+        everyone = len(active) == n
+        obs_in = torch.from_numpy(obs.copy() if everyone else obs[idx]).to(dev)
         # ---- skill boundary: one high-level forward pass for every active env
         if t_in_skill == 0:
-            mean, log_std = high_policy(torch.as_tensor(obs[idx], device=dev), idx)
+            mean, log_std = high_policy(obs_in, idx)
             mean_np = mean.float().cpu().numpy()
             if latent_dim is None:
                 latent_dim = mean_np.shape[-1]
@@ -130,26 +162,32 @@ def collect_episodes(
                 sample = mean_np
             else:
                 std_np = log_std.float().exp().cpu().numpy()
-                eps = np.stack([noise[i].standard_normal(latent_dim, dtype=np.float32) for i in idx])
+                eps = np.stack([noise[i].standard_normal(latent_dim, dtype=np.float32) for i in active])
                 sample = mean_np + std_np * eps
             z[idx] = np.clip(sample, -latent_bound, latent_bound)
             skill_start[idx] = obs[idx]
-            skill_reward[idx] = 0.0
+            for i in active:
+                skill_reward[i] = 0.0
+            z_in = None
+        if z_in is None or z_in.shape[0] != len(active):
+            z_in = torch.from_numpy(z[idx]).to(dev)
 
         # ---- one low-level forward pass for every active env, then one step of each
-        actions = skill_policy(torch.as_tensor(obs[idx], device=dev), torch.as_tensor(z[idx], device=dev))
-        actions_np = actions.float().cpu().numpy()
+        actions_np = skill_policy(obs_in, z_in).float().cpu().numpy()
         t_in_skill += 1
-        for j, i in enumerate(idx.tolist()):
-            next_obs, reward, terminated, truncated, info = envs[i].step(actions_np[j])
+        boundary = t_in_skill == horizon
+        still: list[int] = []
+        for j, i in enumerate(active):
+            next_obs, reward, terminated, truncated, info = step_fns[i](actions_np[j])
             lengths[i] += 1
-            returns[i] += float(reward)
-            skill_reward[i] += float(reward)
+            r = float(reward)
+            returns[i] += r
+            skill_reward[i] += r
             obs[i] = next_obs
-            if max_steps and lengths[i] >= max_steps:
+            if limit[i] and lengths[i] >= limit[i]:
                 truncated = True
             ended = bool(terminated or truncated)
-            if ended or t_in_skill == horizon:
+            if ended or boundary:
                 rec = records[i]
                 rec["obs"].append(skill_start[i].copy())
                 rec["skills"].append(z[i].copy())
@@ -157,9 +195,11 @@ def collect_episodes(
                 rec["terminated"].append(float(bool(terminated)))
                 rec["next_obs"].append(obs[i].copy())
             if ended:
-                active[i] = False
                 infos[i] = dict(info)
-        if t_in_skill == horizon:
+            else:
+                still.append(i)
+        active = still
+        if boundary:
             t_in_skill = 0
 
     obs_dim = obs.shape[1]

@@ -216,7 +216,11 @@ def _meta_paper(domain: str) -> MetaConfig:
 
 
 def _meta_quick(domain: str) -> MetaConfig:
-    """Sized to meta-train on DCMRLMaze-train10-v0 in about an hour on a 2-core CPU (measured)."""
+    """Sized to meta-train on DCMRLMaze-train10-v0 in about an hour on a 2-core CPU.
+
+    Measured: ~14 s per epoch with one torch thread (100 updates of 10 tasks x 256 transitions ~12 s,
+    20 lockstep episodes of 2000 steps ~2 s), so 200 epochs ~47 min.
+    """
     return dataclasses.replace(
         _meta_paper(domain),
         encoder_hidden=64,
@@ -229,7 +233,7 @@ def _meta_quick(domain: str) -> MetaConfig:
         batch_per_task=256,
         buffer_size=20_000 if domain == "maze" else 3_000,
         encoder_episodes=4,
-        epochs=60 if domain == "maze" else 40,
+        epochs=200 if domain == "maze" else 100,
         updates_per_epoch=100,
         checkpoint_every=5,
         contrastive_batch=16,
