@@ -6,6 +6,9 @@ Subcommands::
     dcmrl baseline spirl --env ID --task K --skills DIR --episodes N --seed S --out DIR [--preset P]
     dcmrl baseline sac   --env ID --task K --episodes N --seed S --out DIR [--preset P]
     dcmrl evaluate skills --skills DIR --env ID --episodes N --seed S --out DIR [--steps T]
+    dcmrl meta-train --env ID --skills DIR --preset P --seed S --out DIR [--resume] [switches]  (see meta_cli)
+    dcmrl baseline simpl --env ID --skills DIR --preset P --seed S --out DIR [--resume]
+    dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR
 
 Every subcommand writes ``config.json`` under ``--out`` and refuses to touch an existing run
 unless ``--resume`` is given (the baselines cannot resume: ``--resume`` is refused with an error).
@@ -63,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
             help="not supported: baselines keep no resumable state and always start fresh; --resume is refused with an error",
         )  # fmt: skip
         _add_common(q)
+    from dcmrl_agent import meta_cli
+
+    meta_cli.add_subcommands(sub, bsub, _add_common)
 
     e = sub.add_parser("evaluate", help="evaluate pre-trained skills")
     esub = e.add_subparsers(dest="evaluate", required=True)
@@ -260,7 +266,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from dcmrl_agent.config import ConfigError
     from dcmrl_agent.skills import DatasetError
 
+    from dcmrl_agent import meta_cli
+
     try:
+        if meta_cli.handles(args):
+            return meta_cli.run(args)
         if args.command == "pretrain-skills":
             return _pretrain(args)
         if args.command == "baseline" and args.baseline == "spirl":

@@ -1,0 +1,279 @@
+"""Meta-testing: condition the meta-trained policy on a target task, then fine-tune it (SiMPL / DCMRL).
+
+1. **Conditioning.** ``condition_episodes`` episodes on the target task with the meta-trained
+   policy in *prior mode* (a fresh context ``c ~ N(0, I)`` per episode, as the prior-mode episodes
+   that filled the encoder buffers during meta-training), all run in lockstep by
+   :func:`~dcmrl_agent.collect.collect_episodes`.
+2. **Task inference.** The encoder reads (up to ``posterior_transitions`` of) the conditioning
+   transitions; the context is the mean of its (quantised, with a context GQ-VAE) Gaussian.
+3. **Fine-tuning.** With the context fixed, the high-level policy ``pi(z | s, c)``, its Q-functions
+   and, with GQ-VAEs, the skill codebook (and its decoder) are trained by KL-regularised SAC toward
+   the skill prior (target KL 0.1 maze, 2 kitchen) on a replay buffer that starts with the
+   conditioning transitions. After each episode the learner takes ``gradient_steps`` updates per
+   high-level step of that episode (the episode-level equivalent of SAC's one update per step).
+
+``episodes.csv`` has the shared schema ``episode, env_steps, return, success`` plus
+``conditioning`` (1 for the conditioning episodes, 0 for fine-tuning episodes); ``env_steps``
+counts low-level steps from the first conditioning episode on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from dcmrl_agent.checkpoint import CHECKPOINT_NAME, atomic_write_bytes, save_checkpoint, save_config_json
+from dcmrl_agent.collect import EpisodeResult, collect_episodes
+from dcmrl_agent.config import DOMAINS, PRESETS, ConfigError, to_dict
+from dcmrl_agent.meta_train import (
+    MetaAgent,
+    actor_critic_losses,
+    domain_of_env,
+    episode_features,
+    load_meta_agent,
+    make_env,
+)
+from dcmrl_agent.sac import ReplayBuffer, _fast_adam_kwargs
+from dcmrl_agent.utils import CSVLog, resolve_device
+
+STAGE = "adapt"
+EPISODE_FIELDS = ("episode", "env_steps", "return", "success", "conditioning")
+
+
+@dataclass(frozen=True)
+class AdaptConfig:
+    """Meta-test settings: conditioning, then KL-regularised SAC fine-tuning on one target task."""
+
+    domain: str = "maze"
+    #: conditioning episodes collected with the meta-trained policy in prior mode (20)
+    condition_episodes: int = 20
+    #: fine-tuning episodes after conditioning
+    episodes: int = 500
+    #: cap on low-level steps per episode (0 = the env's own limit)
+    max_episode_steps: int = 0
+    #: KL(pi || prior) the learnable coefficient steers toward (0.1 maze, 2 kitchen)
+    target_kl: float = 0.1
+    #: initial KL coefficient; 0 = the meta-trained posterior-mode coefficient
+    init_kl_coef: float = 0.0
+    lr: float = 3e-4
+    #: minibatch size of one update
+    batch_size: int = 256
+    buffer_size: int = 20_000
+    #: updates per high-level step of the last episode
+    gradient_steps: int = 1
+    #: also fine-tune the skill GQ-VAE (codebook and decoder) when the meta-trained agent has one
+    finetune_skill_codebook: bool = True
+
+
+def _adapt_paper(domain: str) -> AdaptConfig:
+    if domain == "maze":
+        return AdaptConfig()
+    return AdaptConfig(domain="kitchen", episodes=200, target_kl=2.0, buffer_size=3_000)
+
+
+def _adapt_quick(domain: str) -> AdaptConfig:
+    return dataclasses.replace(_adapt_paper(domain), episodes=50 if domain == "maze" else 30, batch_size=256)
+
+
+def _adapt_smoke(domain: str) -> AdaptConfig:
+    return dataclasses.replace(
+        _adapt_paper(domain), condition_episodes=2, episodes=2, max_episode_steps=60, batch_size=16, buffer_size=500
+    )
+
+
+_ADAPT_PRESETS = {"smoke": _adapt_smoke, "quick": _adapt_quick, "paper": _adapt_paper}
+
+
+def adapt_preset(name: str, domain: str = "maze") -> AdaptConfig:
+    """The named :class:`AdaptConfig` preset for ``domain``.
+
+    Raises:
+        ConfigError: unknown preset or domain.
+    """
+    if domain not in DOMAINS:
+        raise ConfigError(f"unknown domain {domain!r}; known domains: {', '.join(DOMAINS)}")
+    if name not in _ADAPT_PRESETS:
+        raise ConfigError(f"unknown preset {name!r} for AdaptConfig; known presets: {', '.join(PRESETS)}")
+    return _ADAPT_PRESETS[name](domain)
+
+
+@dataclass(frozen=True)
+class AdaptResult:
+    """What :func:`adapt` returns."""
+
+    out_dir: str
+    context: list[float]
+    condition_success: float
+    finetune_success: float
+    episodes: int
+
+
+@torch.no_grad()
+def infer_context(agent: MetaAgent, episodes: list[EpisodeResult], max_transitions: int, generator: torch.Generator) -> torch.Tensor:
+    """The context ``(ctx,)`` of a task from its episodes: the mean of the (quantised) encoder Gaussian."""
+    feats = torch.cat([episode_features(e) for e in episodes if e.high_level_steps > 0])
+    dev = next(agent.parameters()).device
+    if feats.shape[0] > max_transitions:
+        idx = torch.randperm(feats.shape[0], generator=generator)[:max_transitions]
+        feats = feats[idx.sort().values]
+    _, _, mean, _ = agent.context_dist(feats[None].to(dev))
+    return mean[0]
+
+
+def adapt(
+    config: AdaptConfig,
+    meta_dir: str | os.PathLike[str],
+    env_id: str,
+    task: int,
+    out_dir: str | os.PathLike[str],
+    seed: int = 0,
+    device: str | torch.device = "auto",
+    progress_bar: bool = True,
+) -> AdaptResult:
+    """Condition on, then fine-tune on, task ``task`` of ``env_id``; write ``episodes.csv`` under ``out_dir``.
+
+    Raises:
+        FileExistsError: ``out_dir`` already holds a run.
+        CheckpointError: ``meta_dir`` is not a (complete) meta-training run.
+        ConfigError: ``env_id`` is of another domain than the meta-training run, or unknown.
+        ValueError: ``task`` is out of range.
+    """
+    from dcmrl_agent.wrappers import FixedTask
+
+    out_dir, meta_dir = os.fspath(out_dir), os.fspath(meta_dir)
+    if os.path.exists(os.path.join(out_dir, "config.json")):
+        raise FileExistsError(f"{out_dir!r} already holds a run; pick another --out (adaptation does not resume)")
+    dev = resolve_device(device)
+    agent, skills, record = load_meta_agent(meta_dir, dev)
+    meta_cfg = agent.config
+    env_domain = domain_of_env(env_id)
+    if meta_cfg.domain != env_domain:
+        raise ConfigError(f"{meta_dir!r} was meta-trained on the {meta_cfg.domain} domain, but {env_id!r} is a {env_domain} env")
+    if config.domain != env_domain:
+        raise ConfigError(f"the adaptation config is for the {config.domain} domain, but {env_id!r} is a {env_domain} env")
+    n_cond = max(config.condition_episodes, 0)
+    envs = [FixedTask(make_env(env_id, config.max_episode_steps), task) for _ in range(max(n_cond, 1))]
+    os.makedirs(out_dir, exist_ok=True)
+    save_config_json(
+        out_dir,
+        {"stage": STAGE, "method": record["method"], "meta": os.path.abspath(meta_dir), "env": env_id, "task": task,
+         "seed": seed, "config": to_dict(config)},
+    )  # fmt: skip
+    horizon, bound = skills.config.horizon, meta_cfg.latent_bound
+    gen = torch.Generator().manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    log = CSVLog(os.path.join(out_dir, "episodes.csv"), EPISODE_FIELDS)
+    env_steps = 0
+    episode = 0
+
+    def skill_policy(obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return skills.act(obs, z)
+
+    def write(ep: EpisodeResult, conditioning: bool) -> None:
+        nonlocal env_steps, episode
+        env_steps += ep.length
+        log.write({"episode": episode, "env_steps": env_steps, "return": ep.ret, "success": int(ep.success), "conditioning": int(conditioning)})
+        episode += 1
+
+    # ---- 1. conditioning episodes in prior mode (c ~ N(0, I) each), all in lockstep
+    agent.eval()
+    cond: list[EpisodeResult] = []
+    if n_cond:
+        prior_ctx = torch.randn((n_cond, meta_cfg.context_dim), generator=gen).to(dev)
+        cond = collect_episodes(
+            envs[:n_cond], lambda obs, idx: agent.policy_dist(obs, prior_ctx[torch.as_tensor(idx, device=dev)]),
+            skill_policy, rng.integers(0, 2**31 - 1, size=n_cond).tolist(), horizon, bound,
+            max_steps=config.max_episode_steps, device=dev,
+        )  # fmt: skip
+        for ep in cond:
+            write(ep, True)
+
+    # ---- 2. task inference from the conditioning transitions
+    if cond and sum(e.high_level_steps for e in cond) > 0:
+        context = infer_context(agent, cond, meta_cfg.posterior_transitions, gen)
+    else:
+        context = torch.zeros(meta_cfg.context_dim, device=dev)
+    atomic_write_bytes(os.path.join(out_dir, "context.json"), (json.dumps({"context": context.tolist()}) + "\n").encode())
+
+    # ---- 3. fine-tuning: KL-regularised SAC with the context fixed
+    buffer = ReplayBuffer(agent.obs_dim, agent.latent_dim, config.buffer_size, dev)
+    for ep in cond:
+        if ep.high_level_steps:
+            buffer.add_batch(ep.obs, ep.skills, ep.rewards, ep.next_obs, ep.terminated)
+    agent.requires_grad_(False)
+    trained = [agent.policy, agent.critic]
+    if config.finetune_skill_codebook and agent.skill_gq is not None:
+        trained.append(agent.skill_gq)
+    for module in trained:
+        module.requires_grad_(True)
+    init_coef = config.init_kl_coef if config.init_kl_coef > 0 else float(agent.log_policy_post.detach().exp())
+    log_alpha = torch.nn.Parameter(torch.tensor(float(np.log(init_coef)), device=dev))
+    params = [p for m in trained for p in m.parameters()] + [log_alpha]
+    optimizer = torch.optim.Adam(params, lr=config.lr, betas=(0.9, 0.999), **_fast_adam_kwargs(dev))
+    ctx_row = context.detach()[None]
+    critic_params, target_params = list(agent.critic.parameters()), list(agent.critic_target.parameters())
+
+    from tqdm.auto import tqdm
+
+    ft: list[EpisodeResult] = []
+    for _ in tqdm(range(config.episodes), disable=not progress_bar, desc=f"adapt task {task}", unit="episode"):
+        agent.eval()
+        (ep,) = collect_episodes(
+            envs[:1], lambda obs, idx: agent.policy_dist(obs, ctx_row.expand(obs.shape[0], -1)), skill_policy,
+            [int(rng.integers(0, 2**31 - 1))], horizon, bound, max_steps=config.max_episode_steps, device=dev,
+        )  # fmt: skip
+        write(ep, False)
+        ft.append(ep)
+        if ep.high_level_steps:
+            buffer.add_batch(ep.obs, ep.skills, ep.rewards, ep.next_obs, ep.terminated)
+        if len(buffer) == 0:
+            continue
+        agent.train()
+        for _ in range(ep.high_level_steps * config.gradient_steps):
+            b = buffer.sample(config.batch_size, gen)
+            alpha = log_alpha.detach().exp().reshape(1, 1)
+            out = actor_critic_losses(
+                agent, b.obs[None], b.actions[None], b.rewards[None], b.next_obs[None], b.terminated[None], ctx_row, alpha, gen
+            )
+            loss = out["critic"] + out["actor"] + log_alpha * (config.target_kl - out["kl"].mean())
+            if "skill_gq" in out and config.finetune_skill_codebook:
+                loss = loss + meta_cfg.skill_gq_weight * out["skill_gq"]["total"]
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            with torch.no_grad():
+                torch._foreach_lerp_(target_params, critic_params, meta_cfg.tau)
+    for env in envs:
+        env.close()
+    save_checkpoint(
+        os.path.join(out_dir, CHECKPOINT_NAME),
+        {"agent": agent.agent_state(), "context": context.cpu(), "log_kl_coef": log_alpha.detach().cpu()},
+    )
+    return AdaptResult(
+        out_dir=out_dir,
+        context=[float(x) for x in context.tolist()],
+        condition_success=float(np.mean([e.success for e in cond])) if cond else float("nan"),
+        finetune_success=float(np.mean([e.success for e in ft])) if ft else float("nan"),
+        episodes=episode,
+    )
+
+
+def adapt_config_from(preset_name: str, domain: str, condition_episodes: Optional[int], episodes: Optional[int]) -> AdaptConfig:
+    """The preset with the CLI's ``--condition-episodes`` / ``--episodes`` applied."""
+    config = adapt_preset(preset_name, domain)
+    changes: dict[str, Any] = {}
+    if condition_episodes is not None:
+        if condition_episodes < 0:
+            raise ConfigError(f"--condition-episodes must be >= 0, got {condition_episodes}")
+        changes["condition_episodes"] = condition_episodes
+    if episodes is not None:
+        if episodes < 0:
+            raise ConfigError(f"--episodes must be >= 0, got {episodes}")
+        changes["episodes"] = episodes
+    return dataclasses.replace(config, **changes)
