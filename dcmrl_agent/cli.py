@@ -262,11 +262,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
+    from dcmrl_agent import meta_cli
     from dcmrl_agent.checkpoint import CheckpointError
     from dcmrl_agent.config import ConfigError
     from dcmrl_agent.skills import DatasetError
-
-    from dcmrl_agent import meta_cli
 
     try:
         if meta_cli.handles(args):

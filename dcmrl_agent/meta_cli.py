@@ -49,6 +49,10 @@ def add_subcommands(sub: Any, baseline_sub: Any, add_common: Callable[[argparse.
     a.add_argument("--condition-episodes", type=int, default=None, help="conditioning episodes (default: the preset's, 20)")
     a.add_argument("--episodes", type=int, default=None, help="fine-tuning episodes after conditioning (default: the preset's)")
     add_common(a)
+    a.set_defaults(preset=None)
+    for action in a._actions:
+        if action.dest == "preset":
+            action.help = "smoke, quick or paper (default: the meta-training run's preset)"
 
 
 def handles(args: argparse.Namespace) -> bool:
@@ -81,7 +85,7 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
         )
     result = meta_train(
         config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,
-        max_epochs=args.stop_after, progress_bar=not args.no_progress,
+        max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset,
     )  # fmt: skip
     row = result.last_row
     print(
@@ -96,9 +100,11 @@ def _adapt(args: argparse.Namespace) -> int:
     import os
 
     from dcmrl_agent.adapt import adapt, adapt_config_from
+    from dcmrl_agent.checkpoint import load_config_json
     from dcmrl_agent.meta_train import domain_of_env
 
-    config = adapt_config_from(args.preset, domain_of_env(args.env), args.condition_episodes, args.episodes)
+    preset = args.preset or load_config_json(args.meta).get("preset") or "quick"
+    config = adapt_config_from(preset, domain_of_env(args.env), args.condition_episodes, args.episodes)
     result = adapt(config, args.meta, args.env, args.task, args.out, seed=args.seed, device=args.device, progress_bar=not args.no_progress)
     print(
         f"adapt: task {args.task}, {result.episodes} episodes ({config.condition_episodes} conditioning); success "

@@ -661,7 +661,7 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
     # ---- DCMRL: GQ-VAEs of the context and of the skill
     if agent.context_gq is not None and agent.skill_gq is not None:
         n_sets = sum(k for _, k in gq_losses)
-        cgq = {key: sum(l[key] * k for l, k in gq_losses) / n_sets for key in gq_losses[0][0]}
+        cgq = {key: sum(part[key] * k for part, k in gq_losses) / n_sets for key in gq_losses[0][0]}
         sgq = ac["skill_gq"]
         total = total + c.context_gq_weight * cgq["total"] + c.skill_gq_weight * sgq["total"]
         for key in ("commitment", "codebook", "reconstruction", "total"):
@@ -707,11 +707,14 @@ def _usage(counts: torch.Tensor, prefix: str) -> dict[str, float]:
 
 
 # ------------------------------------------------------------------------------------- run helpers
-def run_record(config: MetaConfig, env_id: str, skills_dir: str, seed: int, task_ids: Sequence[int]) -> dict[str, Any]:
+def run_record(
+    config: MetaConfig, env_id: str, skills_dir: str, seed: int, task_ids: Sequence[int], preset: Optional[str] = None
+) -> dict[str, Any]:
     """What ``config.json`` of a meta-training run holds (checked on resume)."""
     return {
         "stage": STAGE,
         "method": config.method,
+        "preset": preset,
         "env": env_id,
         "skills": os.path.abspath(skills_dir),
         "seed": seed,
@@ -771,6 +774,7 @@ def meta_train(
     resume: bool = False,
     max_epochs: Optional[int] = None,
     progress_bar: bool = True,
+    preset: Optional[str] = None,
 ) -> MetaTrainResult:
     """Meta-train on the tasks of ``env_id``; write ``config.json``, ``progress.csv``, ``checkpoint.pt`` under ``out_dir``.
 
@@ -785,6 +789,8 @@ def meta_train(
         resume: continue the run in ``out_dir`` exactly from its checkpoint.
         max_epochs: stop (with a checkpoint) after this many epochs in total; to split a run.
         progress_bar: show a tqdm bar over epochs.
+        preset: the preset name ``config`` came from, recorded in ``config.json`` (meta-testing
+            uses the same preset by default).
 
     Raises:
         FileExistsError: ``out_dir`` holds a run and ``resume`` is False.
@@ -813,7 +819,7 @@ def meta_train(
     probe.close()
     n_tasks = n_family if config.tasks <= 0 else min(config.tasks, n_family)
     task_ids = list(range(n_tasks))
-    record = run_record(config, env_id, skills_dir, seed, task_ids)
+    record = run_record(config, env_id, skills_dir, seed, task_ids, preset)
     if has_run:
         old = load_config_json(out_dir)
         if old != record:
@@ -968,7 +974,7 @@ def meta_train(
             epoch += 1
 
             # ---- progress row
-            def mean_of(mode: Optional[str], attr: str) -> float:
+            def mean_of(mode: Optional[str], attr: str, results: list[tuple[int, str, EpisodeResult]] = results) -> float:
                 vals = [float(getattr(ep, attr)) for _, m, ep in results if mode is None or m == mode]
                 return float(np.mean(vals)) if vals else float("nan")
 

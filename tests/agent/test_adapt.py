@@ -1,0 +1,75 @@
+"""Meta-testing: conditioning episodes flagged in episodes.csv, fine-tuning, errors."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+import torch
+
+from dcmrl_agent.adapt import EPISODE_FIELDS, adapt_preset
+from dcmrl_agent.checkpoint import CHECKPOINT_NAME
+from dcmrl_agent.cli import main
+from dcmrl_agent.config import skill_preset, to_dict
+from dcmrl_agent.utils import read_csv
+
+ENV = "DCMRLMaze-train10-v0"
+
+
+@pytest.fixture
+def meta_run(tmp_path):
+    from dcmrl_agent.checkpoint import save_checkpoint, save_config_json
+    from dcmrl_agent.nets import init_params_
+    from dcmrl_agent.skills import STAGE, SkillModel
+
+    skills = tmp_path / "skills"
+    os.makedirs(skills)
+    cfg = skill_preset("smoke")
+    save_config_json(skills, {"stage": STAGE, "dataset_id": "none", "seed": 0, "config": to_dict(cfg)})
+    save_checkpoint(skills / CHECKPOINT_NAME, {"model": init_params_(SkillModel(cfg), torch.Generator().manual_seed(0)).state_dict()})
+    out = tmp_path / "meta"
+    args = ["meta-train", "--env", ENV, "--skills", str(skills), "--preset", "smoke", "--out", str(out)]
+    assert main([*args, "--epochs", "1", "--device", "cpu", "--no-progress"]) == 0
+    return out
+
+
+def adapt(meta, out, *extra, env="DCMRLMaze-target-v0"):
+    args = ["adapt", "--meta", str(meta), "--env", env, "--task", "1", "--seed", "0", "--out", str(out)]
+    return main([*args, "--device", "cpu", "--no-progress", *extra])
+
+
+def test_smoke_adaptation_writes_episodes_with_the_conditioning_flag(meta_run, tmp_path):
+    out = tmp_path / "adapt"
+    assert adapt(meta_run, out, "--condition-episodes", "3", "--episodes", "2") == 0  # preset: the meta run's (smoke)
+    rows = read_csv(out / "episodes.csv")
+    assert list(rows[0]) == list(EPISODE_FIELDS) == ["episode", "env_steps", "return", "success", "conditioning"]
+    assert [r["conditioning"] for r in rows] == ["1", "1", "1", "0", "0"]
+    assert [int(r["episode"]) for r in rows] == list(range(5))
+    steps = [int(r["env_steps"]) for r in rows]
+    assert steps == sorted(steps) and steps[-1] == 5 * 60  # smoke: 60-step episodes, none can succeed that fast
+    record = json.loads((out / "config.json").read_text())
+    assert record["stage"] == "adapt" and record["config"]["condition_episodes"] == 3
+    assert len(json.loads((out / "context.json").read_text())["context"]) == 5
+    assert (out / CHECKPOINT_NAME).is_file()
+
+
+def test_no_conditioning(meta_run, tmp_path):
+    out = tmp_path / "adapt0"
+    assert adapt(meta_run, out, "--condition-episodes", "0", "--episodes", "1") == 0
+    assert [r["conditioning"] for r in read_csv(out / "episodes.csv")] == ["0"]
+
+
+def test_adaptation_errors(meta_run, tmp_path, capsys):
+    assert adapt(meta_run, tmp_path / "k", env="DCMRLKitchen-target-v0") == 2
+    assert "maze domain" in capsys.readouterr().err
+    assert adapt(tmp_path / "nothing", tmp_path / "x") == 2
+    assert "config.json" in capsys.readouterr().err
+    os.remove(meta_run / CHECKPOINT_NAME)
+    assert adapt(meta_run, tmp_path / "y") == 2
+    assert "no checkpoint" in capsys.readouterr().err
+
+
+def test_adapt_presets():
+    assert adapt_preset("paper").condition_episodes == 20 and adapt_preset("paper").target_kl == 0.1
+    assert adapt_preset("paper", "kitchen").target_kl == 2.0

@@ -1,0 +1,168 @@
+"""Meta-training (DCMRL, its ablation switches and SiMPL): smoke runs, exact resume, switches, errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import pytest
+import torch
+
+from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint, save_config_json
+from dcmrl_agent.cli import main
+from dcmrl_agent.config import skill_preset, to_dict
+from dcmrl_agent.meta_train import (
+    MetaAgent,
+    UpdateBatch,
+    meta_losses,
+    meta_preset,
+    progress_fields,
+)
+from dcmrl_agent.nets import init_params_
+from dcmrl_agent.skills import STAGE, SkillModel
+from dcmrl_agent.utils import read_csv
+
+ENV = "DCMRLMaze-train10-v0"
+
+
+def write_skills(out, domain: str = "maze", checkpoint: bool = True) -> str:
+    """An untrained smoke skill run directory (no dataset needed)."""
+    os.makedirs(out, exist_ok=True)
+    cfg = skill_preset("smoke", domain)
+    save_config_json(out, {"stage": STAGE, "dataset_id": "none", "seed": 0, "config": to_dict(cfg)})
+    if checkpoint:
+        model = init_params_(SkillModel(cfg), torch.Generator().manual_seed(0))
+        save_checkpoint(os.path.join(out, CHECKPOINT_NAME), {"model": model.state_dict()})
+    return str(out)
+
+
+@pytest.fixture
+def skills(tmp_path):
+    return write_skills(tmp_path / "skills")
+
+
+def meta(skills, out, *extra, command=("meta-train",)):
+    args = [*command, "--env", ENV, "--skills", skills, "--preset", "smoke", "--seed", "0", "--out", str(out)]
+    return main([*args, "--device", "cpu", "--no-progress", *extra])
+
+
+def test_smoke_meta_training_end_to_end(skills, tmp_path):
+    out = tmp_path / "dcmrl"
+    assert meta(skills, out) == 0
+    rows = read_csv(out / "progress.csv")
+    assert [r["epoch"] for r in rows] == ["1", "2"]
+    assert list(rows[0]) == progress_fields(meta_preset("smoke"))
+    for key in ("train_success", "loss/critic", "loss/contrastive", "loss/context_gq_total", "coef/policy_post",
+                "skill_perplexity", "context_codes_used"):  # fmt: skip
+        assert rows[-1][key] != "", key
+    state = load_checkpoint(out / CHECKPOINT_NAME, ["agent", "buffers", "optimizer"])
+    assert any(k.startswith("skill_gq.codebook") for k in state["agent"])
+    assert state["epoch"] == 2 and len(state["buffers"]["ac"]) == 2  # the smoke preset's two tasks
+
+
+def test_resume_gives_the_same_next_losses(skills, tmp_path):
+    full, split = tmp_path / "full", tmp_path / "split"
+    assert meta(skills, full, "--epochs", "3") == 0
+    assert meta(skills, split, "--epochs", "3", "--stop-after", "1") == 0
+    assert len(read_csv(split / "progress.csv")) == 1
+    assert meta(skills, split, "--epochs", "3", "--resume") == 0
+    a, b = read_csv(full / "progress.csv"), read_csv(split / "progress.csv")
+    drop = {"time_s"}
+    assert [{k: v for k, v in r.items() if k not in drop} for r in a] == [{k: v for k, v in r.items() if k not in drop} for r in b]
+
+
+def test_switches_change_what_is_trained(skills, tmp_path):
+    assert meta(skills, tmp_path / "nogq", "--no-gqvae", "--epochs", "1") == 0
+    cols = list(read_csv(tmp_path / "nogq" / "progress.csv")[0])
+    assert "loss/contrastive" in cols and not any("gq" in c or "codes" in c or "perplexity" in c for c in cols)
+    state = load_checkpoint(tmp_path / "nogq" / CHECKPOINT_NAME)
+    assert not any("gq" in k for k in state["agent"])
+
+    assert meta(skills, tmp_path / "noctr", "--no-contrastive", "--quantizer", "vq", "--skill-codes", "3", "--epochs", "1") == 0
+    cols = list(read_csv(tmp_path / "noctr" / "progress.csv")[0])
+    assert "loss/contrastive" not in cols and "loss/skill_gq_total" in cols
+    agent = load_checkpoint(tmp_path / "noctr" / CHECKPOINT_NAME)["agent"]
+    assert agent["skill_gq.codebook.means"].shape == (3, 10)
+    assert "skill_gq.codebook.log_scales" not in agent  # vector codes
+
+    assert meta(skills, tmp_path / "simpl", "--epochs", "1", command=("baseline", "simpl")) == 0
+    import json
+
+    record = json.loads((tmp_path / "simpl" / "config.json").read_text())
+    assert record["method"] == "simpl" and not record["config"]["contrastive"] and not record["config"]["gqvae"]
+    cols = list(read_csv(tmp_path / "simpl" / "progress.csv")[0])
+    assert "loss/contrastive" not in cols and not any("gq" in c for c in cols)
+
+
+def test_gradients_go_where_they_should():
+    cfg = meta_preset("smoke")
+    skill = SkillModel(skill_preset("smoke"))
+    agent = MetaAgent(cfg, 4, 10, skill.prior, torch.Generator().manual_seed(0))
+    g = torch.Generator().manual_seed(1)
+    feat = agent.feature_dim
+    T, B = 3, 5
+
+    def r(*shape):
+        return torch.randn(*shape, generator=g)
+
+    batch = UpdateBatch(
+        r(1, 4, feat), r(2, 8, feat), r(T, B, 4), r(T, B, 10), r(T, B, 1), r(T, B, 4), torch.zeros(T, B, 1),
+        (r(4, 2, feat), r(4, 2, feat), r(4, 2, feat)),
+    )  # fmt: skip
+    stats = meta_losses(agent, batch, g)
+    stats["total"].backward()
+    assert agent.encoder.head.linear.weight.grad is not None  # critic + KL + contrastive reach the encoder
+    assert all(p.grad is None for p in agent.critic_target.parameters())
+    assert all(p.grad is None for p in agent.prior.parameters())
+    assert agent.skill_gq.codebook.means.grad.abs().sum() > 0
+    assert stats["kl/encoder_prior"] >= 0 and torch.isfinite(stats["loss/critic"])
+
+    # the actor loss alone does not train the critic or the encoder
+    agent.zero_grad(set_to_none=True)
+    from dcmrl_agent.meta_train import actor_critic_losses
+
+    ctx = r(T, cfg.context_dim).requires_grad_(True)
+    out = actor_critic_losses(agent, batch.obs, batch.skills, batch.rewards, batch.next_obs, batch.terminated, ctx,
+                              torch.full((T, 1), 0.1), g)  # fmt: skip
+    out["actor"].backward()
+    assert ctx.grad is None and all(p.grad is None for p in agent.critic.parameters())
+    assert agent.policy.head.linear.weight.grad is not None
+
+
+def test_bad_inputs_are_clear_errors(skills, tmp_path, capsys):
+    kitchen_skills = write_skills(tmp_path / "kskills", domain="kitchen")
+    assert meta(kitchen_skills, tmp_path / "a") == 2
+    assert "kitchen domain" in capsys.readouterr().err
+
+    assert meta(write_skills(tmp_path / "noskills", checkpoint=False), tmp_path / "b") == 2
+    assert "no checkpoint" in capsys.readouterr().err
+
+    truncated = write_skills(tmp_path / "trunc")
+    path = os.path.join(truncated, CHECKPOINT_NAME)
+    data = open(path, "rb").read()
+    open(path, "wb").write(data[: len(data) // 2])
+    assert meta(truncated, tmp_path / "c") == 2
+    assert "truncated" in capsys.readouterr().err
+
+    args = ["meta-train", "--env", "DCMRLKitchen-train-v0", "--skills", skills, "--preset", "smoke", "--out", str(tmp_path / "d")]
+    assert main([*args, "--no-progress"]) == 2
+    assert "maze domain" in capsys.readouterr().err
+
+    args = ["meta-train", "--env", ENV, "--skills", skills, "--preset", "huge", "--out", str(tmp_path / "e")]
+    assert main([*args, "--no-progress"]) == 2
+    assert "unknown preset 'huge'" in capsys.readouterr().err
+
+    assert meta(skills, tmp_path / "f", "--epochs", "1") == 0
+    assert meta(skills, tmp_path / "f", "--epochs", "1") == 2
+    assert "--resume" in capsys.readouterr().err
+    assert meta(skills, tmp_path / "f", "--epochs", "2", "--resume") == 2  # different settings
+    assert "different config" in capsys.readouterr().err
+
+
+def test_presets():
+    for domain in ("maze", "kitchen"):
+        paper = meta_preset("paper", domain)
+        assert paper.method == "dcmrl" and paper.context_codes == 16 and paper.skill_codes == 16
+        assert meta_preset("smoke", domain).epochs <= 2
+    assert meta_preset("paper", "kitchen").posterior_transitions == 1024
+    assert dataclasses.replace(meta_preset("quick"), contrastive=False, gqvae=False).method == "simpl"
