@@ -10,9 +10,17 @@ pass of each policy per step for all 10 envs); ``sequential`` is
 1). Rounds alternate the two; the table shows medians, per wall-clock second and per CPU second of
 this process. The networks are untrained (random weights): speed does not depend on them.
 
+``--episodes-per-task 2`` measures what a meta-training epoch runs: 20 envs in lockstep.
+
+Why the ratio is bounded: per low-level step and env, the maze itself costs ~14 us of CPU and the
+collector's bookkeeping ~3 us; only the policies' forward passes (~50 us for batch 1, ~60 us for
+batch 10 with these sizes) are shared by the batch. So with 10 envs the ratio cannot exceed
+about (50 + 17) / (6 + 17) ~ 3-4x on this kind of CPU; it grows with larger networks (the paper
+preset) and more envs in lockstep.
+
 Usage::
 
-    python benchmarks/bench_collector.py --out runs/bench_collector [--rounds 3] [--threads 1]
+    python benchmarks/bench_collector.py --out runs/bench_collector [--rounds 3] [--threads 1] [--episodes-per-task 2]
 """
 
 from __future__ import annotations
@@ -36,6 +44,10 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--max-steps", type=int, default=0, help="cap on low-level steps per episode (0 = env limit)")
+    parser.add_argument(
+        "--episodes-per-task", type=int, default=1,
+        help="episodes per task in one lockstep batch (a meta-training epoch runs 2: prior and posterior mode)",
+    )  # fmt: skip
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -50,8 +62,9 @@ def main() -> None:
     meta_cfg = meta_preset("quick", "maze")
     agent = MetaAgent(meta_cfg, skill_cfg.obs_dim, skill_cfg.latent_dim, skills.prior, generator=torch.Generator().manual_seed(0)).eval()
     n_tasks = len(gym.make(args.env).unwrapped.tasks)
-    envs = [gym.make(args.env) for _ in range(n_tasks)]
-    contexts = torch.randn(n_tasks, meta_cfg.context_dim, generator=torch.Generator().manual_seed(1))
+    n_envs = n_tasks * args.episodes_per_task
+    envs = [gym.make(args.env) for _ in range(n_envs)]
+    contexts = torch.randn(n_envs, meta_cfg.context_dim, generator=torch.Generator().manual_seed(1))
 
     def high(obs: torch.Tensor, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         return agent.policy_dist(obs, contexts[torch.as_tensor(idx)])
@@ -59,8 +72,8 @@ def main() -> None:
     def low(obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return skills.act(obs, z)
 
-    opts = [{"task_id": k} for k in range(n_tasks)]
-    seeds = list(range(n_tasks))
+    opts = [{"task_id": k % n_tasks} for k in range(n_envs)]
+    seeds = list(range(n_envs))
     kinds = {"batched": collect_episodes, "sequential": collect_sequential}
     wall: dict[str, list[float]] = {k: [] for k in kinds}
     cpu: dict[str, list[float]] = {k: [] for k in kinds}
@@ -84,6 +97,7 @@ def main() -> None:
     report = {
         "env": args.env,
         "tasks": n_tasks,
+        "envs_in_lockstep": n_envs,
         "rounds": args.rounds,
         "threads": args.threads,
         "machine": {"platform": platform.platform(), "python": platform.python_version(), "torch": torch.__version__},
