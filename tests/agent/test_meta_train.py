@@ -166,3 +166,15 @@ def test_presets():
         assert meta_preset("smoke", domain).epochs <= 2
     assert meta_preset("paper", "kitchen").posterior_transitions == 1024
     assert dataclasses.replace(meta_preset("quick"), contrastive=False, gqvae=False).method == "simpl"
+
+
+@pytest.mark.slow
+def test_kitchen_smoke_meta_training_and_adaptation(tmp_path):
+    skills = write_skills(tmp_path / "kskills", domain="kitchen")
+    out = tmp_path / "kmeta"
+    args = ["meta-train", "--env", "DCMRLKitchen-train-v0", "--skills", skills, "--preset", "smoke", "--out", str(out)]
+    assert main([*args, "--device", "cpu", "--no-progress"]) == 0
+    adapt_out = tmp_path / "kadapt"
+    args = ["adapt", "--meta", str(out), "--env", "DCMRLKitchen-target-v0", "--task", "2", "--out", str(adapt_out)]
+    assert main([*args, "--device", "cpu", "--no-progress"]) == 0
+    assert [r["conditioning"] for r in read_csv(adapt_out / "episodes.csv")] == ["1", "1", "0", "0"]
