@@ -167,7 +167,9 @@ def run_stage(config: dict[str, Any], stage_dir: str, input_dirs: dict[str, str]
                 argv = ["baseline", "spirl", *task, "--skills", skills, "--preset", config["preset"], *common, *config["args"]]
             else:  # a meta method's args went to its meta-training; adaptation follows the meta run's config
                 meta = str(Path(input_dirs["meta"]) / RUN)
-                argv = ["adapt", "--meta", meta, *task, "--condition-episodes", str(config["condition_episodes"]), *common]
+                condition = config["condition_episodes"]
+                task[-1] = str(config["episodes"] - condition)  # the same budget: conditioning episodes count
+                argv = ["adapt", "--meta", meta, *task, "--condition-episodes", str(condition), *common]
             _call(agent_main, argv, f"{method} trial")
         else:
             raise ValueError(f"unknown stage kind {kind!r}")

@@ -30,7 +30,13 @@ case "$cmd" in
     setup) setup ;;
     demo)
         setup
-        "$VENV/bin/dcmrl-datasets" demo --out "${OUT:-runs/demo}"
+        out=${OUT:-runs/demo}
+        # 1. the environments: every maze family driven to a goal, pictures of the task families
+        "$VENV/bin/dcmrl-datasets" demo --out "$out/envs"
+        # 2. the whole pipeline on small defaults: dataset -> skills -> meta-training -> adaptation,
+        #    beside the SAC and SPiRL baselines; ends with the adaptation curves
+        "$PY" -m benchmarks.run maze-demo --out "$out/pipeline" --no-resume --no-progress --report
+        echo "adaptation curves: $out/pipeline/curves.png"
         ;;
     test)
         setup
@@ -39,7 +45,9 @@ case "$cmd" in
         ;;
     bench)
         setup
-        "$PY" benchmarks/bench_maze_env.py --out "${OUT:-runs/bench}"
+        for b in bench_maze_env bench_maze_dataset bench_kitchen_env bench_sac bench_collector; do
+            "$PY" "benchmarks/$b.py" --out "${OUT:-runs/bench}"
+        done
         ;;
     *)
         echo "usage: bash scripts/dev.sh {setup|demo|test|bench} [pytest args]" >&2

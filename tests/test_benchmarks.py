@@ -144,12 +144,13 @@ def test_run_resume_skips_finished_and_reruns_a_broken_trial(tmp_path, monkeypat
         assert (out / name).stat().st_size > 100
 
 
-@pytest.mark.slow
 def test_maze_smoke_suite_end_to_end(tmp_path):
     out = tmp_path / "smoke"
     assert runner.main(["maze-smoke", "--out", str(out), "--no-progress", "--report"]) == 0
     runs = load_runs(out)
     assert {r["method"] for r in runs} == {"sac", "spirl", "simpl", "dcmrl"}
+    assert all(len(r["episode"]) == 3 for r in runs)  # the same budget, conditioning episodes included
+    assert [r["conditioning"].tolist() for r in runs if r["method"] == "dcmrl"] == [[1, 0, 0]]
     assert "| DCMRLMaze-target-v0 | dcmrl |" in (out / "results.md").read_text()
 
 
