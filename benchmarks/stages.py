@@ -76,7 +76,7 @@ def plan(suite: Suite) -> list[Stage]:
     for method in suite.methods:
         if method.method not in META_METHODS:
             continue
-        for seed in suite.seeds:
+        for seed in suite.meta_seeds():
             metas[method.name, seed] = add(
                 "meta", f"{method.name}-seed{seed}",
                 {"method": method.method, "args": list(method.args), "env": suite.meta_env(method),
@@ -94,7 +94,7 @@ def plan(suite: Suite) -> list[Stage]:
                     }
                     if method.method in META_METHODS:
                         config["condition_episodes"] = suite.condition_episodes
-                        deps: tuple[Stage, ...] = (metas[method.name, seed],)
+                        deps: tuple[Stage, ...] = (metas[method.name, suite.meta_seed_of(seed)],)
                     elif method.method == "spirl":
                         deps = (skills,)  # type: ignore[assignment]
                     else:

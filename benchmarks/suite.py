@@ -13,6 +13,8 @@ A suite (every field checked, errors name the field)::
     seeds: [0, 1]
     episodes: 50                      # target-task episodes per trial (conditioning episodes included)
     condition_episodes: 20            # DCMRL / SiMPL: episodes that condition the meta-trained policy
+    meta_seed: 0                      # optional: every trial adapts the meta-training of this seed
+                                      # (default: trial seed s adapts the meta-training of seed s)
     methods:                          # sac | spirl | simpl | dcmrl, or a variant:
       - sac
       - dcmrl
@@ -67,11 +69,19 @@ class Suite:
     methods: tuple[Method, ...]
     condition_episodes: int = 20
     skills_seed: int = 0
+    meta_seed: Optional[int] = None
     description: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
 
     def meta_env(self, method: Method) -> str:
         return method.meta_train_env or self.meta_train_env
+
+    def meta_seeds(self) -> tuple[int, ...]:
+        """Seeds of the meta-training runs: ``meta_seed`` alone, or one per trial seed."""
+        return self.seeds if self.meta_seed is None else (self.meta_seed,)
+
+    def meta_seed_of(self, seed: int) -> int:
+        return seed if self.meta_seed is None else self.meta_seed
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -174,6 +184,9 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         skills_seed = data.get("skills_seed", 0)
         if not isinstance(skills_seed, int) or isinstance(skills_seed, bool):
             raise SuiteError(f"field 'skills_seed' must be an integer, got {skills_seed!r}")
+        meta_seed = data.get("meta_seed")
+        if meta_seed is not None and (not isinstance(meta_seed, int) or isinstance(meta_seed, bool) or meta_seed < 0):
+            raise SuiteError(f"field 'meta_seed' must be a non-negative integer, got {meta_seed!r}")
         methods = tuple(_method(m, k, domain) for k, m in enumerate(_need(data, "methods", list)))
         if not methods:
             raise SuiteError("field 'methods' must list at least one method")
@@ -197,6 +210,7 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         methods=methods,
         condition_episodes=condition,
         skills_seed=skills_seed,
+        meta_seed=meta_seed,
         description=description,
     )
 

@@ -105,6 +105,9 @@ def test_stages_are_shared_and_keyed_by_config():
     other = plan(parse_suite({**SMALL, "preset": "quick"}))
     shared = {s.dir for s in other} & {s.dir for s in stages}
     assert [d.split("/")[0] for d in shared] == ["dataset"]  # the dataset does not depend on the agent preset
+    one_meta = plan(parse_suite({**SMALL, "methods": ["dcmrl"], "seeds": [0, 1], "meta_seed": 0}))
+    assert [s.kind for s in one_meta].count("meta") == 1  # both trial seeds adapt the one meta-training
+    assert {s.deps for s in one_meta if s.kind == "trial"} == {(one_meta[2].key,)}
     sac_only = plan(parse_suite({**SMALL, "methods": ["sac"]}))
     assert [s.kind for s in sac_only] == ["trial", "trial"]  # SAC needs no dataset or skills
 

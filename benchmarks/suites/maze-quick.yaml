@@ -1,5 +1,5 @@
 name: maze-quick
-description: CPU-sized maze comparison (quick presets) on 3 target tasks and 2 seeds.
+description: CPU-sized maze comparison (quick presets) on 3 target tasks, 2 adaptation seeds of one meta-training (seed 0).
 domain: maze
 preset: quick
 dataset: {preset: quick, seed: 0}
@@ -7,6 +7,7 @@ meta_train_env: DCMRLMaze-train10-v0
 target_env: DCMRLMaze-target-v0
 tasks: [0, 1, 2]
 seeds: [0, 1]
+meta_seed: 0
 episodes: 50
 condition_episodes: 20
-methods: [sac, spirl, simpl, dcmrl]
+methods: [dcmrl, simpl, spirl, sac]
