@@ -142,6 +142,9 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self.model: mujoco.MjModel = self._point_env.model
         self.data: mujoco.MjData = self._point_env.data
         self._h, self._w = self.layout.shape
+        # task frame (row, column) = (x_offset - centred y, centred x + y_offset)
+        self._x_offset = self._h / 2 - 0.5
+        self._y_offset = self._w / 2 - 0.5
         self._background: Optional[np.ndarray] = None
 
         # Velocities are clipped to +-5 before each step; one step of full force adds ~0.24 more.
@@ -204,20 +207,25 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         return MazeTask(start=self._check_point(task.start, "start"), goal=self._check_point(task.goal, "goal"))
 
     # ------------------------------------------------------------------ Gymnasium API
-    def _obs(self) -> np.ndarray:
-        qpos, qvel = self.data.qpos, self.data.qvel
-        # centred frame (x right, y up) -> task frame (row, column)
-        x = self._h / 2 - 0.5 - qpos[1]
-        y = qpos[0] + self._w / 2 - 0.5
+    def _task_xy(self) -> tuple[float, float]:
+        """The ball's position in the task frame (row, column), from the centred frame (x right, y up)."""
+        qpos = self.data.qpos
+        return self._x_offset - float(qpos[1]), float(qpos[0]) + self._y_offset
+
+    def _obs_at(self, x: float, y: float) -> np.ndarray:
+        qvel = self.data.qvel
         if self.goal_observable:
             gx, gy = self.task.goal
             return np.array([x, y, -qvel[1], qvel[0], gx, gy], dtype=np.float32)
         return np.array([x, y, -qvel[1], qvel[0]], dtype=np.float32)
 
+    def _obs(self) -> np.ndarray:
+        return self._obs_at(*self._task_xy())
+
     def _distance(self) -> float:
-        qpos = self.data.qpos
+        x, y = self._task_xy()
         gx, gy = self.task.goal
-        return math.hypot(self._h / 2 - 0.5 - qpos[1] - gx, qpos[0] + self._w / 2 - 0.5 - gy)
+        return math.hypot(x - gx, y - gy)
 
     def _info(self, success: bool) -> dict[str, Any]:
         return {"task_id": self.task_id, "success": success, "is_success": success}
@@ -253,22 +261,36 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         return self._obs(), self._info(self._distance() <= self.success_radius)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,) or not np.isfinite(a).all():
+        # Plain-float arithmetic on 2-vectors: numpy's per-call overhead would cost more than the physics.
+        try:
+            a0, a1 = action
+            a0, a1 = float(a0), float(a1)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be 2 finite numbers (force along rows, columns), got {action!r}") from None
+        if not (math.isfinite(a0) and math.isfinite(a1)):
             raise ValueError(f"action must be 2 finite numbers (force along rows, columns), got {action!r}")
         data = self.data
-        np.clip(data.qvel, -MAX_SPEED, MAX_SPEED, out=data.qvel)
+        qvel = data.qvel
+        for k in (0, 1):  # PointEnv clips the velocity to +-5 before each step
+            v = qvel[k]
+            if v > MAX_SPEED:
+                qvel[k] = MAX_SPEED
+            elif v < -MAX_SPEED:
+                qvel[k] = -MAX_SPEED
         # task-frame force (rows, columns) -> centred-frame actuators (x right, y up)
-        data.ctrl[0] = min(max(a[1], -1.0), 1.0)
-        data.ctrl[1] = -min(max(a[0], -1.0), 1.0)
+        ctrl = data.ctrl
+        ctrl[0] = min(max(a1, -1.0), 1.0)
+        ctrl[1] = -min(max(a0, -1.0), 1.0)
         mujoco.mj_step(self.model, data)
-        dist = self._distance()
+        x, y = self._task_xy()
+        gx, gy = self.task.goal
+        dist = math.hypot(x - gx, y - gy)
         success = dist <= self.success_radius
         if self.reward_type == "sparse":
             reward = 1.0 if success else 0.0
         else:
             reward = math.exp(-dist)
-        return self._obs(), reward, success, False, self._info(success)
+        return self._obs_at(x, y), reward, success, False, self._info(success)
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> Optional[np.ndarray]:
