@@ -188,7 +188,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except SuiteError as err:
         print(f"benchmarks.run: error: {err}", file=sys.stderr)
         return 2
-    out = Path(args.out or f"runs/benchmarks/{suite.name}")
+    out = Path(args.out or f"runs/benchmarks/{suite.name}").resolve()
     if args.no_resume and out.exists():
         shutil.rmtree(out)
     stages = plan(suite)

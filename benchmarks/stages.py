@@ -140,7 +140,7 @@ def run_stage(config: dict[str, Any], stage_dir: str, input_dirs: dict[str, str]
         common += ["--threads", str(threads)]
     if resumable and run.exists():
         common.append("--resume")
-    minari_dir = str(Path(input_dirs.get("dataset", stage_dir)) / "minari")
+    minari_dir = str((Path(input_dirs.get("dataset", stage_dir)) / "minari").resolve())
     old = _set_env("MINARI_DATASETS_PATH", minari_dir)
     try:
         if kind == "dataset":

@@ -218,3 +218,11 @@ def test_config_errors():
         MazeDatasetConfig(episodes=1, cell_noise=0.6)
     with pytest.raises(ValueError, match="workers must be >= 1"):
         list(common.generate_episodes(lambda: None, lambda s, i: None, [0], workers=0))
+
+
+def test_a_relative_datasets_path_works(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", "relative/minari")
+    generate_maze_dataset(MazeDatasetConfig(episodes=2), "dcmrl/rel-v0", progress=False)
+    assert minari.load_dataset("dcmrl/rel-v0").total_episodes == 2
+    assert (tmp_path / "relative" / "minari" / "dcmrl" / "rel-v0").is_dir()

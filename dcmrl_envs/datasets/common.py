@@ -53,7 +53,7 @@ def datasets_root() -> Path:
     """Minari's datasets folder: ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``."""
     from minari.storage.datasets_root_dir import get_dataset_path
 
-    return Path(get_dataset_path())
+    return Path(get_dataset_path()).resolve()  # absolute: Minari mis-joins relative roots
 
 
 def dataset_exists(dataset_id: str) -> bool:
