@@ -23,6 +23,7 @@ import argparse
 import concurrent.futures as cf
 import multiprocessing as mp
 import shutil
+import signal
 import sys
 import time
 import traceback
@@ -49,7 +50,7 @@ class InlineExecutor:
             future.set_exception(err)
         return future
 
-    def shutdown(self) -> None:
+    def shutdown(self, interrupted: bool = False) -> None:
         pass
 
 
@@ -74,13 +75,29 @@ class RayExecutor:
         assert fn is run_stage
         return self.remote.remote(*args).future()
 
-    def shutdown(self) -> None:
+    def shutdown(self, interrupted: bool = False) -> None:
         if self.started:
             self.ray.shutdown()
 
 
-def _pool(workers: int) -> cf.ProcessPoolExecutor:
-    return cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+class PoolExecutor:
+    """A spawn process pool whose workers are terminated, not orphaned, when the run is interrupted."""
+
+    def __init__(self, workers: int) -> None:
+        self.pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
+        return self.pool.submit(fn, *args)
+
+    def shutdown(self, interrupted: bool = False) -> None:
+        if interrupted:
+            for process in list(getattr(self.pool, "_processes", {}).values()):
+                process.terminate()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def execute(
@@ -205,11 +222,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     elif args.workers == 1:
         executor = InlineExecutor()
     else:
-        executor = _pool(args.workers)
+        executor = PoolExecutor(args.workers)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill` stops the workers too
+    interrupted = True
     try:
         summary = execute(stages, out, executor, args.workers, threads=threads, progress=not args.no_progress)
+        interrupted = False
     finally:
-        executor.shutdown()
+        executor.shutdown(interrupted=interrupted)
+        signal.signal(signal.SIGTERM, previous)
     write_json_atomic(out / "run_summary.json", summary)
     print(
         f"{suite.name}: {summary['ran']} stage(s) run, {summary['skipped']} already done, "
