@@ -42,7 +42,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``dcmrl`` (exposed for documentation and tests)."""
-    parser = argparse.ArgumentParser(prog="dcmrl", description="DCMRL agents: skill pre-training and baselines.")
+    parser = argparse.ArgumentParser(prog="dcmrl", description="DCMRL agents: skill pre-training, DCMRL meta-training and adaptation, and the baselines (SAC, SPiRL, SiMPL).")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("pretrain-skills", help="pre-train skills (encoder, closed-loop policy, prior) on a Minari dataset")
