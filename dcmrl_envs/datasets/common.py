@@ -71,6 +71,18 @@ def check_dataset_id(dataset_id: str) -> str:
     return dataset_id
 
 
+def check_writable(dataset_id: str, overwrite: bool) -> None:
+    """Refuse, before any work, a malformed id or an existing dataset without ``overwrite``.
+
+    Raises:
+        ValueError: a malformed id.
+        FileExistsError: the dataset exists and ``overwrite`` is False.
+    """
+    check_dataset_id(dataset_id)
+    if dataset_exists(dataset_id) and not overwrite:
+        raise FileExistsError(f"dataset {dataset_id!r} already exists; pass --overwrite to replace it")
+
+
 def _worker_init(build: Callable[[], Any]) -> None:
     global _WORKER_STATE  # one per worker process, built once by its initializer
     _WORKER_STATE = build()
@@ -228,13 +240,11 @@ def write_minari_dataset(
     import minari
     from minari.data_collector import EpisodeBuffer
 
-    check_dataset_id(dataset_id)
+    check_writable(dataset_id, overwrite)
     if not episodes:
         raise ValueError("no episodes to write")
     root = datasets_root()
     final = root / dataset_id
-    if final.exists() and not overwrite:
-        raise FileExistsError(f"dataset {dataset_id!r} already exists at {final}; pass --overwrite to replace it")
     remove_stale_tmp_dirs()
     tmp_root = root / f"{TMP_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
     tmp_root.mkdir(parents=True)

@@ -24,9 +24,8 @@ import numpy as np
 from dcmrl_envs.datasets.common import (
     Episode,
     GenerationSummary,
-    check_dataset_id,
+    check_writable,
     collect_episodes,
-    dataset_exists,
     episode_rng,
     write_minari_dataset,
 )
@@ -151,9 +150,7 @@ def generate_kitchen_dataset(
     Raises:
         FileExistsError: ``dataset_id`` exists and ``overwrite`` is False (checked before generating).
     """
-    check_dataset_id(dataset_id)
-    if dataset_exists(dataset_id) and not overwrite:
-        raise FileExistsError(f"dataset {dataset_id!r} already exists; pass --overwrite to replace it")
+    check_writable(dataset_id, overwrite)
     episodes, summary = generate_kitchen_episodes(cfg, workers=workers, progress=progress)
     counts = np.zeros((len(KITCHEN_SUBTASKS), 4), dtype=int)
     for ep in episodes:

@@ -23,6 +23,7 @@ import numpy as np
 from dcmrl_envs.datasets.common import (
     Episode,
     GenerationSummary,
+    check_writable,
     collect_episodes,
     episode_rng,
     write_minari_dataset,
@@ -204,11 +205,7 @@ def generate_maze_dataset(
     Raises:
         FileExistsError: ``dataset_id`` exists and ``overwrite`` is False (checked before generating).
     """
-    from dcmrl_envs.datasets.common import check_dataset_id, dataset_exists
-
-    check_dataset_id(dataset_id)
-    if dataset_exists(dataset_id) and not overwrite:
-        raise FileExistsError(f"dataset {dataset_id!r} already exists; pass --overwrite to replace it")
+    check_writable(dataset_id, overwrite)
     episodes, summary = generate_maze_episodes(cfg, workers=workers, progress=progress)
     config = dataclasses.asdict(cfg)
     metadata = {
