@@ -11,7 +11,7 @@ Subcommands::
     dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR
 
 Every subcommand writes ``config.json`` under ``--out`` and refuses to touch an existing run
-unless ``--resume`` is given (the baselines cannot resume: ``--resume`` is refused with an error).
+unless ``--resume`` is given (``baseline spirl`` and ``baseline sac`` cannot resume: they refuse ``--resume``).
 Baselines write ``episodes.csv`` (``episode, env_steps, return,
 success``: one row per training episode).
 """
@@ -63,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
         q.add_argument(
             "--resume", action="store_true",
-            help="not supported: baselines keep no resumable state and always start fresh; --resume is refused with an error",
+            help="not supported: this baseline keeps no resumable state and always starts fresh; --resume is refused with an error",
         )  # fmt: skip
         _add_common(q)
     from dcmrl_agent import meta_cli
@@ -116,7 +116,7 @@ def _prepare_out(out: str, resume: bool) -> None:
     if resume:
         where = f" ({out!r} already holds a run)" if os.path.exists(os.path.join(out, "config.json")) else ""
         raise SystemExit(
-            f"error: baselines cannot resume (they keep no resumable state); run again without --resume into a fresh --out{where}"
+            f"error: baseline spirl / sac cannot resume (no resumable state is kept); run again without --resume into a fresh --out{where}"
         )
     if os.path.exists(os.path.join(out, "config.json")):
         raise SystemExit(f"error: {out!r} already holds a run; pick another --out")
