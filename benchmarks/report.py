@@ -29,6 +29,7 @@ from benchmarks.stages import DONE, RUN, STAGE
 from benchmarks.stats import bootstrap_ci, iqm, smooth, value_at
 
 CHECKPOINTS = (20, 50, 100, 200, 500)
+REFERENCE_COLOURS = {"SiMPL": "black", "SPiRL": "saddlebrown", "SAC": "gray"}
 TRAJECTORY_EPISODES = (20, 40, 100)
 
 #: Levels read off the SiMPL paper's figures (as summarised in the project's reference notes):
@@ -164,13 +165,19 @@ def plot_curves(runs: list[dict[str, Any]], domain: str, window: int, out: Path)
             c = colours[k % len(colours)]
             ax.plot(x, mean, color=c, label=f"{method} ({len(group)} runs)")
             ax.fill_between(x, band[:, 0], band[:, 1], color=c, alpha=0.2, lw=0)
-        for j, (label, e0, e1, level) in enumerate(PAPER_LEVELS.get(domain, [])):
-            first = all(lab != label for lab, *_ in PAPER_LEVELS[domain][:j])
-            style = {"color": "gray", "lw": 1.0, "ls": "--", "label": label if first else None}
+        n_max = max(len(r["score"]) for r in runs if r["env"] == env)
+        labelled: set[str] = set()
+        for label, e0, e1, level in PAPER_LEVELS.get(domain, []):
+            if e0 > n_max:  # beyond this run's budget
+                continue
+            style = {"color": REFERENCE_COLOURS.get(label.split(" ")[0], "gray"), "lw": 1.0}
+            name = None if label in labelled else label
+            labelled.add(label)
             if e0 == e1:
-                ax.plot([e0], [level], marker="x", ms=7, **{k: v for k, v in style.items() if k != "ls"}, linestyle="none")
+                ax.plot([e0], [level], marker="x", ms=7, linestyle="none", label=name, **style)
             else:
-                ax.hlines(level, e0, e1, **style)
+                ax.hlines(level, e0, min(e1, n_max), linestyles="--", label=name, **style)
+        ax.set_xlim(0, n_max + 1)
         ax.set_title(env)
         ax.set_xlabel("target-task episode")
         ax.set_ylabel("subtasks completed (smoothed)" if domain == "kitchen" else f"success (mean of last {window})")
@@ -208,7 +215,7 @@ def plot_trajectories(runs: list[dict[str, Any]], out: Path) -> Optional[Path]:
         for col, ep in enumerate(TRAJECTORY_EPISODES):
             ax = axes[row, col]
             draw_layout(ax, paper_layout())
-            key = f"episode_{ep}"
+            key = f"episode_{ep - 1}"  # the ep-th episode; the CSV counts from 0
             if key in data:
                 p = data[key]
                 ax.plot(p[:, 0], p[:, 1], lw=1.0, color="tab:blue")

@@ -14,12 +14,14 @@
 
 ``episodes.csv`` has the shared schema ``episode, env_steps, return, success`` plus
 ``conditioning`` (1 for the conditioning episodes, 0 for fine-tuning episodes); ``env_steps``
-counts low-level steps from the first conditioning episode on.
+counts low-level steps from the first conditioning episode on. In the maze, ``trajectories.npz``
+holds each episode's positions at its skill boundaries (key ``episode_<n>``, ``n`` as in the CSV).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
 from dataclasses import dataclass
@@ -175,10 +177,14 @@ def adapt(
     def skill_policy(obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return skills.act(obs, z)
 
+    trajectories: dict[str, np.ndarray] = {}  # maze: positions at the skill boundaries, for pictures
+
     def write(ep: EpisodeResult, conditioning: bool) -> None:
         nonlocal env_steps, episode
         env_steps += ep.length
         log.write({"episode": episode, "env_steps": env_steps, "return": ep.ret, "success": int(ep.success), "conditioning": int(conditioning)})
+        if meta_cfg.domain == "maze" and ep.high_level_steps:
+            trajectories[f"episode_{episode}"] = np.concatenate([ep.obs[:, :2], ep.next_obs[-1:, :2]])
         episode += 1
 
     # ---- 1. conditioning episodes in prior mode (c ~ N(0, I) each), all in lockstep
@@ -251,6 +257,10 @@ def adapt(
                 torch._foreach_lerp_(target_params, critic_params, meta_cfg.tau)
     for env in envs:
         env.close()
+    if trajectories:
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **trajectories)
+        atomic_write_bytes(os.path.join(out_dir, "trajectories.npz"), buf.getvalue())
     save_checkpoint(
         os.path.join(out_dir, CHECKPOINT_NAME),
         {"agent": agent.agent_state(), "context": context.cpu(), "log_kl_coef": log_alpha.detach().cpu()},

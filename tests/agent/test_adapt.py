@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 
+import numpy as np
 import pytest
 import torch
 
@@ -52,6 +53,10 @@ def test_smoke_adaptation_writes_episodes_with_the_conditioning_flag(meta_run, t
     assert record["stage"] == "adapt" and record["config"]["condition_episodes"] == 3
     assert len(json.loads((out / "context.json").read_text())["context"]) == 5
     assert (out / CHECKPOINT_NAME).is_file()
+    traj = np.load(out / "trajectories.npz")
+    assert sorted(traj.files) == [f"episode_{k}" for k in range(5)]
+    p = traj["episode_0"]
+    assert p.shape == (60 // 10 + 1, 2) and np.abs(p[0] - 10.0).max() <= 0.1 + 1e-5  # from the start, every skill
 
 
 def test_no_conditioning(meta_run, tmp_path):
