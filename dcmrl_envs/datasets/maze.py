@@ -149,17 +149,24 @@ def make_maze_episode(cfg: MazeDatasetConfig, state: _WorkerState, index: int) -
         ctrl = state.controllers[goal_cell] = WaypointController(env.layout, goal, cfg.p_gain, cfg.d_gain)
     ctrl.goal = (float(goal[0]), float(goal[1]))  # same cell, same plan: only the final target moves
 
-    observations = np.empty((cfg.max_episode_steps + 1, 4), dtype=np.float32)
+    observations = [obs]
     actions = np.empty((cfg.max_episode_steps, 2), dtype=np.float32)
-    observations[0] = obs
     reached = bool(info["success"])
     t = 0
+    # plain floats in the loop (numpy's per-call overhead would rival the physics); the action row is
+    # written first and handed to the env, so the stored float32 action is exactly the one applied
+    noise_rows = noise.tolist()
+    x, y, vx, vy = obs.tolist()
     while t < cfg.max_episode_steps and not reached:
-        action = np.clip(ctrl(obs) + noise[t], -1.0, 1.0)
-        obs, _, reached, _, _ = env.step(action)
-        actions[t] = action
+        ax, ay = ctrl.act(x, y, vx, vy)
+        nx, ny = noise_rows[t]
+        row = actions[t]
+        row[0] = min(max(ax + nx, -1.0), 1.0)
+        row[1] = min(max(ay + ny, -1.0), 1.0)
+        obs, _, reached, _, _ = env.step(row)
         t += 1
-        observations[t] = obs
+        observations.append(obs)
+        x, y, vx, vy = obs.tolist()
     if t < cfg.min_episode_steps:
         return None
     terminations = np.zeros(t, dtype=bool)
@@ -169,7 +176,7 @@ def make_maze_episode(cfg: MazeDatasetConfig, state: _WorkerState, index: int) -
     else:
         truncations[-1] = True
     return Episode(
-        observations=observations[: t + 1].copy(),
+        observations=np.stack(observations),
         actions=actions[:t].copy(),
         terminations=terminations,
         truncations=truncations,

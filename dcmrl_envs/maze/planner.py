@@ -8,6 +8,7 @@ re-plans for free when noise pushes it into another cell (like D4RL's Q-iteratio
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Sequence
 
@@ -113,7 +114,7 @@ class WaypointController:
 
     def waypoint(self, x: float, y: float) -> tuple[float, float]:
         """The point to steer toward from position ``(x, y)``."""
-        r, c = int(np.floor(x + 0.5)), int(np.floor(y + 0.5))
+        r, c = math.floor(x + 0.5), math.floor(y + 0.5)
         if (r, c) == self.goal_cell:
             return self.goal
         nr, nc = self._next[r][c]
@@ -121,9 +122,13 @@ class WaypointController:
             return float(r), float(c)
         return float(nr), float(nc)
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x, y, vx, vy = float(obs[0]), float(obs[1]), float(obs[2]), float(obs[3])
+    def act(self, x: float, y: float, vx: float, vy: float) -> tuple[float, float]:
+        """The action for position ``(x, y)`` and velocity ``(vx, vy)``, as plain floats in ``[-1, 1]``."""
         wx, wy = self.waypoint(x, y)
         ax = self.p_gain * (wx - x) + self.d_gain * vx
         ay = self.p_gain * (wy - y) + self.d_gain * vy
-        return np.array([min(max(ax, -1.0), 1.0), min(max(ay, -1.0), 1.0)], dtype=np.float32)
+        return min(max(ax, -1.0), 1.0), min(max(ay, -1.0), 1.0)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x, y, vx, vy = (float(v) for v in obs[:4])
+        return np.array(self.act(x, y, vx, vy), dtype=np.float32)
