@@ -226,3 +226,23 @@ def test_a_relative_datasets_path_works(tmp_path, monkeypatch):
     generate_maze_dataset(MazeDatasetConfig(episodes=2), "dcmrl/rel-v0", progress=False)
     assert minari.load_dataset("dcmrl/rel-v0").total_episodes == 2
     assert (tmp_path / "relative" / "minari" / "dcmrl" / "rel-v0").is_dir()
+
+
+def test_shared_episode_checks_on_hand_made_episodes():
+    class Ep:  # the attributes of a Minari EpisodeData that the checks read
+        def __init__(self, obs, act, rewards=None):
+            self.id, self.observations, self.actions = 7, obs, act
+            self.rewards = np.zeros(len(act)) if rewards is None else rewards
+
+        def __len__(self):
+            return len(self.actions)
+
+    obs, act = np.zeros((4, 4), np.float32), np.zeros((3, 2), np.float32)
+    assert common.check_episode_arrays(Ep(obs, act), 4, 2) == ([], True)
+    problems, usable = common.check_episode_arrays(Ep(obs.astype(np.float64), act), 4, 2)
+    assert not usable and "observations must be float32 (4, 4)" in problems[0]
+    nan = obs.copy()
+    nan[2, 1] = np.nan
+    assert common.check_episode_arrays(Ep(nan, act), 4, 2) == (["episode 7: non-finite values"], False)
+    problems, usable = common.check_episode_arrays(Ep(obs, np.full((3, 2), 1.5, np.float32), np.ones(3)), 4, 2)
+    assert usable and len(problems) == 2 and "actions out of [-1, 1]" in problems[0] and "non-zero rewards" in problems[1]

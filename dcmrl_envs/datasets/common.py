@@ -44,6 +44,28 @@ class Episode:
         return len(self.actions)
 
 
+def check_episode_arrays(episode: Any, obs_dim: int, action_dim: int) -> tuple[list[str], bool]:
+    """The checks every dcmrl dataset shares, on one Minari episode.
+
+    Observations ``float32 (T+1, obs_dim)`` and actions ``float32 (T, action_dim)``, finite, actions
+    within ``[-1, 1]``, rewards all zero (the data is task-agnostic). Returns the problems found and
+    whether the arrays are usable for a domain's own checks (right shapes and dtypes, finite).
+    """
+    name = f"episode {episode.id}"
+    obs, act, t = episode.observations, episode.actions, len(episode)
+    for what, value, shape in (("observations", obs, (t + 1, obs_dim)), ("actions", act, (t, action_dim))):
+        if not (isinstance(value, np.ndarray) and value.shape == shape and value.dtype == np.float32):
+            return [f"{name}: {what} must be float32 {shape}, got {getattr(value, 'dtype', None)} {np.shape(value)}"], False
+    if not np.isfinite(obs).all() or not np.isfinite(act).all():
+        return [f"{name}: non-finite values"], False
+    problems = []
+    if t and np.abs(act).max() > 1.0:
+        problems.append(f"{name}: actions out of [-1, 1] (max |a| = {np.abs(act).max():.3f})")
+    if np.any(episode.rewards != 0):
+        problems.append(f"{name}: non-zero rewards in a task-agnostic dataset")
+    return problems, True
+
+
 def episode_rng(seed: int, index: int) -> np.random.Generator:
     """The generator of episode ``index``: a function of ``(seed, index)`` only, whatever the worker."""
     return np.random.default_rng([int(seed), int(index)])

@@ -24,6 +24,7 @@ import numpy as np
 from dcmrl_envs.datasets.common import (
     Episode,
     GenerationSummary,
+    check_episode_arrays,
     check_writable,
     collect_episodes,
     episode_rng,
@@ -199,24 +200,15 @@ def check_kitchen_dataset(dataset: Any, min_success_rate: float = 0.8, max_joint
     ep_meta = list(dataset.storage.get_episode_metadata(dataset.episode_indices))
     for episode, m in zip(dataset.iterate_episodes(), ep_meta):
         name = f"episode {episode.id}"
-        obs, act, t = episode.observations, episode.actions, len(episode)
-        if not (isinstance(obs, np.ndarray) and obs.shape == (t + 1, OBS_DIM) and obs.dtype == np.float32):
-            problems.append(f"{name}: observations must be float32 ({t + 1}, {OBS_DIM}), got {getattr(obs, 'dtype', None)} {np.shape(obs)}")
+        found, usable = check_episode_arrays(episode, OBS_DIM, ACTION_DIM)
+        problems += found
+        if not usable:
             continue
-        if not (isinstance(act, np.ndarray) and act.shape == (t, ACTION_DIM) and act.dtype == np.float32):
-            problems.append(f"{name}: actions must be float32 ({t}, {ACTION_DIM}), got {getattr(act, 'dtype', None)} {np.shape(act)}")
-            continue
-        if not np.isfinite(obs).all() or not np.isfinite(act).all():
-            problems.append(f"{name}: non-finite values")
-            continue
-        if np.abs(act).max() > 1.0:
-            problems.append(f"{name}: actions out of [-1, 1] (max |a| = {np.abs(act).max():.3f})")
+        obs, t = episode.observations, len(episode)
         jumps = np.abs(np.diff(obs[:, :7], axis=0)).max(axis=1) if t else np.zeros(1)
         if jumps.max() > max_joint_step:
             k = int(jumps.argmax())
             problems.append(f"{name}: a robot joint jumps by {jumps[k]:.3f} rad at step {k}")
-        if np.any(episode.rewards != 0):
-            problems.append(f"{name}: non-zero rewards in a task-agnostic dataset")
         try:
             ordering = tuple(json.loads(m["ordering"]))
             completed = tuple(json.loads(m["completed"]))

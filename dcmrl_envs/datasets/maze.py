@@ -23,6 +23,7 @@ import numpy as np
 from dcmrl_envs.datasets.common import (
     Episode,
     GenerationSummary,
+    check_episode_arrays,
     check_writable,
     collect_episodes,
     episode_rng,
@@ -261,19 +262,11 @@ def check_maze_dataset(dataset: Any, min_success_rate: float = 0.8, max_step: fl
     reached = []
     for episode, m in zip(dataset.iterate_episodes(), ep_meta):
         name = f"episode {episode.id}"
-        obs, act = episode.observations, episode.actions
-        t = len(episode)
-        if not (isinstance(obs, np.ndarray) and obs.shape == (t + 1, 4) and obs.dtype == np.float32):
-            problems.append(f"{name}: observations must be float32 ({t + 1}, 4), got {getattr(obs, 'dtype', None)} {np.shape(obs)}")
+        found, usable = check_episode_arrays(episode, 4, 2)
+        problems += found
+        if not usable:
             continue
-        if not (isinstance(act, np.ndarray) and act.shape == (t, 2) and act.dtype == np.float32):
-            problems.append(f"{name}: actions must be float32 ({t}, 2), got {getattr(act, 'dtype', None)} {np.shape(act)}")
-            continue
-        if not np.isfinite(obs).all() or not np.isfinite(act).all():
-            problems.append(f"{name}: non-finite values")
-            continue
-        if np.abs(act).max() > 1.0:
-            problems.append(f"{name}: actions out of [-1, 1] (max |a| = {np.abs(act).max():.3f})")
+        obs = episode.observations
         jumps = np.linalg.norm(np.diff(obs[:, :2], axis=0), axis=1)
         if jumps.max() > max_step:
             k = int(jumps.argmax())
@@ -281,8 +274,6 @@ def check_maze_dataset(dataset: Any, min_success_rate: float = 0.8, max_step: fl
         inside = [k for k, p in enumerate(obs[:, :2]) if not is_free(layout, p)]
         if inside:
             problems.append(f"{name}: position {obs[inside[0], :2].tolist()} at step {inside[0]} is inside a wall")
-        if np.any(episode.rewards != 0):
-            problems.append(f"{name}: non-zero rewards in a task-agnostic dataset")
         goal = np.asarray(m.get("goal", [np.nan, np.nan]), dtype=np.float64)
         if not np.isfinite(goal).all():
             problems.append(f"{name}: no goal recorded in the episode metadata")
