@@ -10,7 +10,8 @@ Reads every finished trial under ``OUT`` (``trial/**/stage.json`` with ``run/epi
 - ``curves.png`` / ``curves.svg``: learning curves with 95% bands per method, one panel per target
   env, with the levels the papers report drawn for reference;
 - ``trajectories.png`` (maze, when trials saved ``run/trajectories.npz``): adaptation trajectories at
-  episodes 20, 40 and 100, like the paper's qualitative figure.
+  episodes 20, 40 and 100, like the paper's qualitative figure;
+- ``meta_training.png``: training-task success over the meta-training epochs of each meta stage.
 """
 
 from __future__ import annotations
@@ -230,6 +231,39 @@ def plot_trajectories(runs: list[dict[str, Any]], out: Path) -> Optional[Path]:
     return path
 
 
+def plot_meta_training(out: Path, window: int) -> Optional[Path]:
+    """Training-task success over meta-training epochs, one line per finished meta stage."""
+    from dcmrl_envs.maze.plot import pyplot
+
+    curves = []
+    for stage_file in sorted(out.glob("meta/*/" + STAGE)):
+        progress = stage_file.parent / RUN / "progress.csv"
+        if not progress.exists():
+            continue
+        config = json.loads(stage_file.read_text())
+        with progress.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+        if rows and "train_success" in rows[0]:
+            label = f"{config['method']}{' ' + ' '.join(config['args']) if config.get('args') else ''}, seed {config['seed']}"
+            curves.append((label, np.array([float(r["train_success"]) for r in rows])))
+    if not curves:
+        return None
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.2, 4.2))
+    for label, y in curves:
+        ax.plot(np.arange(1, len(y) + 1), smooth(y, window), label=label)
+    ax.set_xlabel("meta-training epoch")
+    ax.set_ylabel(f"training-task success (mean of last {window} epochs)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "meta_training.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", help="the output folder of python -m benchmarks.run")
@@ -253,9 +287,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     table = markdown_table(summarise(runs, args.window, args.seed), domain, args.window)
     (out / "results.md").write_text(table)
     written = [out / "results_tidy.csv", out / "results.md", *plot_curves(runs, domain, args.window, out)]
-    traj = plot_trajectories(runs, out)
-    if traj:
-        written.append(traj)
+    for extra in (plot_trajectories(runs, out), plot_meta_training(out, args.window)):
+        if extra:
+            written.append(extra)
     print(table)
     print("wrote " + ", ".join(str(p) for p in written))
     return 0

@@ -156,6 +156,7 @@ def test_maze_smoke_suite_end_to_end(tmp_path):
     assert [r["conditioning"].tolist() for r in runs if r["method"] == "dcmrl"] == [[1, 0, 0]]
     assert "| DCMRLMaze-target-v0 | dcmrl |" in (out / "results.md").read_text()
     assert (out / "trajectories.png").stat().st_size > 1000  # the adaptation runs saved their paths
+    assert (out / "meta_training.png").stat().st_size > 1000
 
 
 def test_ray_backend_runs_the_same_stages(tmp_path):
