@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import statistics
 import time
+from collections.abc import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -17,3 +19,27 @@ def time_env(env: gym.Env, actions: np.ndarray) -> float:
         if terminated or truncated:
             env.reset()
     return len(actions) / (time.perf_counter() - t0)
+
+
+def interleaved_medians(
+    cases: dict[str, Callable[[], float]], rounds: int, warm_up: Sequence[str] = ()
+) -> tuple[dict[str, float], dict[str, list[float]]]:
+    """Run every case once per round, interleaved (so machine noise hits all alike).
+
+    Returns the median rate of each case and every round's sample; ``warm_up`` cases run once first.
+    """
+    for name in warm_up:
+        cases[name]()
+    samples: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(rounds):
+        for name, fn in cases.items():
+            samples[name].append(fn())
+    return {name: statistics.median(v) for name, v in samples.items()}, samples
+
+
+def print_table(median: dict[str, float], reference: str, ref_label: str) -> None:
+    """A steps/s table with every case's ratio to ``reference``."""
+    width = max(len(n) for n in median) + 2
+    print(f"{'case':<{width}} {'steps/s':>10} {ref_label:>18}")
+    for name, v in median.items():
+        print(f"{name:<{width}} {v:>10.0f} {v / median[reference]:>17.2f}x")

@@ -11,16 +11,16 @@ plus recording, ``--dataset-episodes`` full episodes in one process) in the same
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import platform
-import statistics
 from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
 import gymnasium_robotics
 import numpy as np
-from _timing import time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _timing import interleaved_medians, print_table, time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import dcmrl_envs  # noqa: F401  (registers the ids)
 
@@ -48,25 +48,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.dataset_episodes > 0:
         from dcmrl_envs.datasets.kitchen import KitchenDatasetConfig, generate_kitchen_episodes
 
+        rounds_done = itertools.count()  # another seed each round
+
         def generate() -> float:
-            cfg = KitchenDatasetConfig(episodes=args.dataset_episodes, seed=len(samples[GEN]))
+            cfg = KitchenDatasetConfig(episodes=args.dataset_episodes, seed=next(rounds_done))
             return generate_kitchen_episodes(cfg, progress=False)[1].steps_per_second
 
         cases[GEN] = generate
-    samples: dict[str, list[float]] = {name: [] for name in cases}
-    for name, fn in cases.items():  # warm-up
-        if name != GEN:
-            fn()
-    for _ in range(args.rounds):
-        for name, fn in cases.items():
-            samples[name].append(fn())
-    median = {name: statistics.median(v) for name, v in samples.items()}
+    median, samples = interleaved_medians(cases, args.rounds, warm_up=[OURS, RAW])
     ratio = median[OURS] / median[RAW]
     per_round = [a / b for a, b in zip(samples[OURS], samples[RAW])]
 
-    print(f"{'case':<36} {'steps/s':>9} {'vs raw':>8}")
-    for name, v in median.items():
-        print(f"{name:<36} {v:>9.0f} {v / median[RAW]:>7.2f}x")
+    print_table(median, RAW, "vs raw")
     print(
         f"\nDCMRLKitchen / raw FrankaKitchen = {ratio:.3f}x (goal >= 0.90x); per round: "
         + ", ".join(f"{r:.3f}" for r in per_round)

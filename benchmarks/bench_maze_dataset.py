@@ -13,12 +13,11 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import statistics
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from _timing import time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _timing import interleaved_medians, print_table, time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import dcmrl_envs  # noqa: F401
 from dcmrl_envs.datasets.maze import MazeDatasetConfig, generate_maze_episodes
@@ -48,15 +47,9 @@ def main(argv: list[str] | None = None) -> int:
         "generation, 1 worker": lambda: generate(1),
         f"generation, {args.workers} workers (total)": lambda: generate(args.workers),
     }
-    samples: dict[str, list[float]] = {k: [] for k in cases}
-    for _ in range(args.rounds):
-        for name, fn in cases.items():
-            samples[name].append(fn())
-    median = {k: statistics.median(v) for k, v in samples.items()}
+    median, samples = interleaved_medians(cases, args.rounds)
     env_rate = median["DCMRLMaze-train-v0, random actions"]
-    print(f"{'case':<40} {'steps/s':>9} {'vs our env':>11}")
-    for name, v in median.items():
-        print(f"{name:<40} {v:>9.0f} {v / env_rate:>10.2f}x")
+    print_table(median, "DCMRLMaze-train-v0, random actions", "vs our env")
     per_worker = median["generation, 1 worker"] / env_rate
     print(f"\ngeneration per worker / raw env = {per_worker:.2f}x (goal >= 0.5x)")
     out = Path(args.out)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -19,7 +18,7 @@ from pathlib import Path
 import gymnasium as gym
 import mujoco
 import numpy as np
-from _timing import time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _timing import interleaved_medians, print_table, time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import dcmrl_envs  # noqa: F401  (registers the ids)
 from dcmrl_envs.maze.layout import paper_layout
@@ -50,18 +49,9 @@ def main(argv: list[str] | None = None) -> int:
         "PointMaze raw (gym.make, same map)": lambda: time_env(raw, actions),
         "mujoco.mj_step (same model)": lambda: time_mj_step(model, data, actions),
     }
-    for fn in cases.values():  # warm-up
-        fn()
-    samples: dict[str, list[float]] = {name: [] for name in cases}
-    for _ in range(args.rounds):
-        for name, fn in cases.items():
-            samples[name].append(fn())
-    median = {name: statistics.median(v) for name, v in samples.items()}
+    median, samples = interleaved_medians(cases, args.rounds, warm_up=list(cases))
     ref = median["PointMaze raw (gym.make, same map)"]
-
-    print(f"{'case':<38} {'steps/s':>10} {'vs raw PointMaze':>17}")
-    for name, v in median.items():
-        print(f"{name:<38} {v:>10.0f} {v / ref:>16.2f}x")
+    print_table(median, "PointMaze raw (gym.make, same map)", "vs raw PointMaze")
     ratio = median["DCMRLMaze-train-v0 (gym.make)"] / ref
     print(f"\nDCMRLMaze / raw PointMaze = {ratio:.2f}x (goal >= 0.90x)")
 
