@@ -30,19 +30,11 @@ KITCHEN_IDS: dict[str, str] = {
 
 def register_envs() -> None:
     """Register every dcmrl env id with Gymnasium (idempotent)."""
-    for env_id, family in MAZE_IDS.items():
-        if env_id not in registry:
-            register(
-                id=env_id,
-                entry_point=MAZE_ENTRY_POINT,
-                max_episode_steps=MAZE_MAX_EPISODE_STEPS,
-                kwargs={"family": family},
-            )
-    for env_id, family in KITCHEN_IDS.items():
-        if env_id not in registry:
-            register(
-                id=env_id,
-                entry_point=KITCHEN_ENTRY_POINT,
-                max_episode_steps=KITCHEN_MAX_EPISODE_STEPS,
-                kwargs={"family": family},
-            )
+    domains = (
+        (MAZE_IDS, MAZE_ENTRY_POINT, MAZE_MAX_EPISODE_STEPS),
+        (KITCHEN_IDS, KITCHEN_ENTRY_POINT, KITCHEN_MAX_EPISODE_STEPS),
+    )
+    for ids, entry_point, max_episode_steps in domains:
+        for env_id, family in ids.items():
+            if env_id not in registry:
+                register(id=env_id, entry_point=entry_point, max_episode_steps=max_episode_steps, kwargs={"family": family})

@@ -136,6 +136,15 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_generator_options(p: argparse.ArgumentParser, default_id: str) -> None:
+    """The options every dataset generator takes."""
+    p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (default: 0)")
+    p.add_argument("--dataset-id", default=default_id, help=f"Minari id (default: {default_id})")
+    p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default: 1)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     """Add ``maze``, ``kitchen``, ``check`` and ``plot`` to the ``dcmrl-datasets`` parser."""
     from dcmrl_envs.datasets.maze import DEFAULT_DATASET_ID, PRESETS
@@ -154,9 +163,7 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     size.add_argument("--preset", choices=list(PRESETS), default="quick", help="named size (default: quick)")
     size.add_argument("--episodes", type=positive_int, help="number of episodes")
     size.add_argument("--steps", type=positive_int, help="keep episodes until at least this many steps")
-    p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (default: 0)")
-    p.add_argument("--dataset-id", default=DEFAULT_DATASET_ID, help=f"Minari id (default: {DEFAULT_DATASET_ID})")
-    p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default: 1)")
+    _add_generator_options(p, DEFAULT_DATASET_ID)
     p.add_argument("--action-noise", type=float_in(0.0, 2.0), default=0.5, help="std of the Gaussian action noise (default: 0.5)")
     p.add_argument("--max-episode-steps", type=positive_int, default=1000, help="time limit per episode (default: 1000)")
     p.add_argument(
@@ -166,8 +173,6 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
         choices=family_names(),
         help="no episode's goal within the success radius of these families' goals (default: target)",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_maze)
 
     from dcmrl_envs.datasets.kitchen import DEFAULT_DATASET_ID as KITCHEN_ID
@@ -183,14 +188,10 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--episodes", type=positive_int, default=600, help="number of episodes (default: 600)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (default: 0)")
-    p.add_argument("--dataset-id", default=KITCHEN_ID, help=f"Minari id (default: {KITCHEN_ID})")
-    p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default: 1)")
+    _add_generator_options(p, KITCHEN_ID)
     p.add_argument("--action-noise", type=float_in(0.0, 1.0), default=0.1, help="std of the Gaussian action noise (default: 0.1)")
     p.add_argument("--max-episode-steps", type=positive_int, default=900, help="time limit per episode (default: 900)")
     p.add_argument("--no-randomize", action="store_true", help="switch off the expert's start-pose/waypoint/speed randomisation")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_kitchen)
 
     p = sub.add_parser("check", help="verify a dcmrl dataset; exits 1 listing the problems if any")

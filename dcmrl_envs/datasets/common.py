@@ -12,6 +12,7 @@ import collections
 import contextlib
 import dataclasses
 import itertools
+import json
 import multiprocessing as mp
 import os
 import shutil
@@ -243,10 +244,19 @@ def write_minari_dataset(
     description: str,
     algorithm_name: str,
     code_permalink: str,
-    dcmrl_metadata: dict[str, Any],
+    generator: str,
+    domain: str,
+    config: dict[str, Any],
+    summary: GenerationSummary,
+    workers: int,
+    extra_metadata: Optional[dict[str, Any]] = None,
     overwrite: bool = False,
 ) -> Path:
     """Write ``episodes`` as the Minari dataset ``dataset_id``, atomically.
+
+    The dataset's metadata gets a ``dcmrl`` entry that every dcmrl dataset shares (``generator``,
+    ``domain`` — what ``check`` and ``plot`` dispatch on —, the generator ``config``, its ``summary``,
+    ``workers``, and that the rewards are all zero) plus the generator's ``extra_metadata``.
 
     The dataset is built in a temporary folder inside the datasets root and renamed into place once
     complete, so an interrupted write leaves no half-written dataset; an existing dataset is
@@ -296,7 +306,16 @@ def write_minari_dataset(
                 description=description,
             )
             dataset.storage.update_episode_metadata([ep.metadata for ep in episodes], list(range(len(episodes))))
-            dataset.storage.update_metadata({"dcmrl": dcmrl_metadata})
+            dcmrl = {
+                "generator": generator,
+                "domain": domain,
+                "config": json.loads(json.dumps(config)),
+                "rewards": "all zeros (task-agnostic data)",
+                "summary": summary.as_dict(),
+                "workers": workers,
+                **(extra_metadata or {}),
+            }
+            dataset.storage.update_metadata({"dcmrl": dcmrl})
         final.parent.mkdir(parents=True, exist_ok=True)
         namespace_file = tmp_root / Path(dataset_id).parent / "namespace_metadata.json"
         if namespace_file.exists() and not (final.parent / "namespace_metadata.json").exists():

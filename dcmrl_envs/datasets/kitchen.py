@@ -157,18 +157,6 @@ def generate_kitchen_dataset(
     for ep in episodes:
         for position, sid in enumerate(ep.metadata["ordering_ids"]):
             counts[sid, position] += 1
-    metadata = {
-        "generator": GENERATOR_NAME,
-        "domain": "kitchen",
-        "config": dataclasses.asdict(cfg),
-        "subtasks": list(KITCHEN_SUBTASKS),
-        "excluded_orderings": "the 10 orderings of DCMRLKitchen-target-v0",
-        "rewards": "all zeros (task-agnostic data)",
-        "mean_subtasks_completed": float(np.mean([ep.metadata["n_completed"] for ep in episodes])),
-        "ordering_position_counts": counts.tolist(),
-        "summary": summary.as_dict(),
-        "workers": workers,
-    }
     path = write_minari_dataset(
         dataset_id,
         episodes,
@@ -177,7 +165,17 @@ def generate_kitchen_dataset(
         description=DESCRIPTION,
         algorithm_name="scripted closed-loop expert (operational-space control) + Gaussian action noise",
         code_permalink="dcmrl_envs/datasets/kitchen.py (dcmrl package)",
-        dcmrl_metadata=metadata,
+        generator=GENERATOR_NAME,
+        domain="kitchen",
+        config=dataclasses.asdict(cfg),
+        summary=summary,
+        workers=workers,
+        extra_metadata={
+            "subtasks": list(KITCHEN_SUBTASKS),
+            "excluded_orderings": "the 10 orderings of DCMRLKitchen-target-v0",
+            "mean_subtasks_completed": float(np.mean([ep.metadata["n_completed"] for ep in episodes])),
+            "ordering_position_counts": counts.tolist(),
+        },
         overwrite=overwrite,
     )
     return path, summary

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -215,18 +214,6 @@ def generate_maze_dataset(
     """
     check_writable(dataset_id, overwrite)
     episodes, summary = generate_maze_episodes(cfg, workers=workers, progress=progress)
-    config = dataclasses.asdict(cfg)
-    metadata = {
-        "generator": GENERATOR_NAME,
-        "domain": "maze",
-        "config": json.loads(json.dumps(config)),
-        "excluded_families": list(cfg.exclude_families),
-        "excluded_goals": excluded_goals(cfg).tolist(),
-        "exclusion_radius": cfg.exclusion_radius,
-        "rewards": "all zeros (task-agnostic data)",
-        "summary": summary.as_dict(),
-        "workers": workers,
-    }
     path = write_minari_dataset(
         dataset_id,
         episodes,
@@ -235,7 +222,16 @@ def generate_maze_dataset(
         description=DESCRIPTION,
         algorithm_name="BFS grid planner + PD waypoint controller + Gaussian action noise",
         code_permalink="dcmrl_envs/datasets/maze.py (dcmrl package)",
-        dcmrl_metadata=metadata,
+        generator=GENERATOR_NAME,
+        domain="maze",
+        config=dataclasses.asdict(cfg),
+        summary=summary,
+        workers=workers,
+        extra_metadata={
+            "excluded_families": list(cfg.exclude_families),
+            "excluded_goals": excluded_goals(cfg).tolist(),
+            "exclusion_radius": cfg.exclusion_radius,
+        },
         overwrite=overwrite,
     )
     return path, summary
