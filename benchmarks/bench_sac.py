@@ -9,6 +9,13 @@ alike; the table shows the median over rounds, both per wall-clock second and pe
 this process (``time.process_time``: with one thread, the time the process actually ran, which is
 steadier than wall time on a shared machine; with several threads it sums their CPU time).
 
+Roofline: the floating-point operations of one gradient step of each learner are counted with
+``torch.utils.flop_counter.FlopCounterMode`` (matmuls and their backward), and every round also
+times a batched matmul of the hidden-layer shape (2 x batch x hidden x hidden, the twin critics'
+widest layer) as the attainable peak. ``GFLOP/s`` / ``% peak`` say how close each update runs to
+that peak, and ``flop ratio`` (SB3's FLOPs per step over ours) is the speed-up that doing less work
+alone allows: past it, only a faster matmul (precision, hardware) helps.
+
 ``ours+prior`` adds the frozen 6 x 128 skill-prior MLP that SPiRL-style training evaluates on
 every batch (SB3 has no equivalent work); ``ours`` regularises towards N(0, I).
 
@@ -89,6 +96,35 @@ def _filled_sb3(obs_dim: int, act_dim: int, batch: int, hidden: list[int], n: in
     return run
 
 
+def _flops_per_step(run: Callable[[int], None]) -> float:
+    """Floating-point operations of one gradient step, as counted by torch's FlopCounterMode."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        run(1)
+    return float(counter.get_total_flops())
+
+
+def _matmul_peak(batch: int, hidden: int, device: str) -> Callable[[int], float]:
+    """``f(k)`` times ``k`` twin-critic-shaped batched matmuls and returns their GFLOP/s."""
+    gen = torch.Generator(device=device).manual_seed(0)
+    x = torch.randn(2, batch, hidden, generator=gen, device=device)
+    w = torch.randn(2, hidden, hidden, generator=gen, device=device)
+    flops = 2.0 * 2 * batch * hidden * hidden
+
+    def run(k: int) -> float:
+        if device == "cuda":
+            torch.cuda.synchronize()
+        t = time.perf_counter()
+        for _ in range(k):
+            torch.bmm(x, w)
+        if device == "cuda":
+            torch.cuda.synchronize()
+        return k * flops / (time.perf_counter() - t) / 1e9
+
+    return run
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="runs/bench_sac", help="directory for bench_sac.json")
@@ -114,6 +150,9 @@ def main(argv: list[str] | None = None) -> int:
     }
     for run in learners.values():  # warm-up (allocator, first-call overheads)
         run(20)
+    flops = {name: _flops_per_step(run) for name, run in learners.items()}
+    peak_fn = _matmul_peak(args.batch, max(args.hidden), device)
+    peaks: list[float] = []
     rates: dict[str, list[float]] = {k: [] for k in learners}
     cpu_rates: dict[str, list[float]] = {k: [] for k in learners}  # steps per CPU-second of this process
     for _ in range(args.rounds):
@@ -126,7 +165,10 @@ def main(argv: list[str] | None = None) -> int:
                 torch.cuda.synchronize()
             rates[name].append(args.steps / (time.perf_counter() - t))
             cpu_rates[name].append(args.steps / (time.process_time() - c))
+        peaks.append(peak_fn(3 * args.steps))
     med = {k: statistics.median(v) for k, v in rates.items()}
+    peak = statistics.median(peaks)
+    gflops = {k: med[k] * flops[k] / 1e9 for k in learners}
     cpu_med = {k: statistics.median(v) for k, v in cpu_rates.items()}
     result = {
         "steps_per_s_median": med,
@@ -137,6 +179,11 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_ours_prior_vs_sb3": med["ours+prior"] / med["sb3"],
         "cpu_ratio_ours_vs_sb3": cpu_med["ours"] / cpu_med["sb3"],
         "cpu_ratio_ours_prior_vs_sb3": cpu_med["ours+prior"] / cpu_med["sb3"],
+        "flops_per_step": flops,
+        "gflop_per_s": gflops,
+        "matmul_peak_gflop_per_s": peak,
+        "matmul_peak_rounds": peaks,
+        "flop_ratio_sb3_vs_ours": flops["sb3"] / flops["ours"],
         "settings": {
             **{k: v for k, v in vars(args).items() if k != "out"},
             "device": device,
@@ -150,12 +197,20 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(f"gradient steps/s, batch {args.batch}, hidden {args.hidden}, obs {args.obs_dim}, action {args.act_dim}, "
           f"device {device}, {torch.get_num_threads()} threads, median of {args.rounds} x {args.steps} steps")  # fmt: skip
-    print(f"{'learner':<12} {'steps/s':>10} {'min':>10} {'max':>10} {'vs sb3':>8} {'steps/cpu-s':>12} {'vs sb3':>8}")
+    print(
+        f"{'learner':<12} {'steps/s':>10} {'min':>10} {'max':>10} {'vs sb3':>8} {'steps/cpu-s':>12} {'vs sb3':>8}"
+        f" {'MFLOP/step':>11} {'GFLOP/s':>8} {'% peak':>7}"
+    )
     for name in learners:
         print(
             f"{name:<12} {med[name]:>10.1f} {min(rates[name]):>10.1f} {max(rates[name]):>10.1f} "
             f"{med[name] / med['sb3']:>7.2f}x {cpu_med[name]:>12.1f} {cpu_med[name] / cpu_med['sb3']:>7.2f}x"
+            f" {flops[name] / 1e6:>11.1f} {gflops[name]:>8.1f} {100 * gflops[name] / peak:>6.0f}%"
         )
+    print(
+        f"matmul peak (2 x {args.batch} x {max(args.hidden)} x {max(args.hidden)} bmm): {peak:.1f} GFLOP/s; "
+        f"flop ratio sb3/ours {flops['sb3'] / flops['ours']:.2f}x (the speed-up less work alone allows)"
+    )
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "bench_sac.json")
     with open(path, "w", encoding="utf-8") as f:
