@@ -16,8 +16,10 @@ widest layer) as the attainable peak. ``GFLOP/s`` / ``% peak`` say how close eac
 that peak, and ``flop ratio`` (SB3's FLOPs per step over ours) is the speed-up that doing less work
 alone allows: past it, only a faster matmul (precision, hardware) helps.
 
-``ours+prior`` adds the frozen 6 x 128 skill-prior MLP that SPiRL-style training evaluates on
-every batch (SB3 has no equivalent work); ``ours`` regularises towards N(0, I).
+``ours+prior`` adds the frozen 6 x 128 skill-prior MLP of SPiRL-style training (SB3 has no
+equivalent work): its replay buffer caches the prior's outputs of each transition when it is added
+(not timed here, once per env step in real use), so an update only reads them; ``ours``
+regularises towards N(0, I).
 
 Usage::
 
@@ -42,13 +44,13 @@ import torch
 def _filled_kl_sac(obs_dim: int, act_dim: int, batch: int, hidden: list[int], n: int, device: str, with_prior: bool):
     from dcmrl_agent.config import SACConfig
     from dcmrl_agent.nets import GaussianMLP
-    from dcmrl_agent.sac import KLSAC, ReplayBuffer
+    from dcmrl_agent.sac import KLSAC
 
     prior = GaussianMLP(obs_dim, act_dim, [128] * 6).to(device) if with_prior else None
     cfg = SACConfig(hidden_sizes=tuple(hidden), batch_size=batch, buffer_size=n)
     agent = KLSAC(obs_dim, act_dim, cfg, prior=prior, device=device, seed=0)
     rng = np.random.default_rng(0)
-    buf = ReplayBuffer(obs_dim, act_dim, n, device)
+    buf = agent.make_buffer(n)  # with a prior: caches its outputs per transition when added
     buf.add_batch(
         rng.normal(size=(n, obs_dim)), rng.normal(size=(n, act_dim)), rng.normal(size=n),
         rng.normal(size=(n, obs_dim)), rng.random(n) < 0.01,

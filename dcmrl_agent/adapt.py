@@ -208,7 +208,7 @@ def adapt(
     atomic_write_bytes(os.path.join(out_dir, "context.json"), (json.dumps({"context": context.tolist()}) + "\n").encode())
 
     # ---- 3. fine-tuning: KL-regularised SAC with the context fixed
-    buffer = ReplayBuffer(agent.obs_dim, agent.latent_dim, config.buffer_size, dev)
+    buffer = ReplayBuffer(agent.obs_dim, agent.latent_dim, config.buffer_size, dev, prior=agent.prior)
     for ep in cond:
         if ep.high_level_steps:
             buffer.add_batch(ep.obs, ep.skills, ep.rewards, ep.next_obs, ep.terminated)
@@ -245,7 +245,8 @@ def adapt(
             b = buffer.sample(config.batch_size, gen)
             alpha = log_alpha.detach().exp().reshape(1, 1)
             out = actor_critic_losses(
-                agent, b.obs[None], b.actions[None], b.rewards[None], b.next_obs[None], b.terminated[None], ctx_row, alpha, gen
+                agent, b.obs[None], b.actions[None], b.rewards[None], b.next_obs[None], b.terminated[None], ctx_row, alpha, gen,
+                prior=tuple(x[None] for x in b.prior),  # type: ignore[union-attr]
             )
             loss = out["critic"] + out["actor"] + log_alpha * (config.target_kl - out["kl"].mean())
             if "skill_gq" in out and config.finetune_skill_codebook:

@@ -31,8 +31,8 @@ def _meta_args(p: argparse.ArgumentParser, add_common: Callable[[argparse.Argume
         p.add_argument("--no-contrastive", action="store_true", help="no contrastive task-context loss")
         p.add_argument("--no-gqvae", action="store_true", help="no GQ-VAE on contexts and skills")
         p.add_argument("--quantizer", choices=("gq", "vq"), default=None, help="Gaussian codes (gq, default) or plain vector codes (vq)")
-        p.add_argument("--context-codes", type=int, default=None, help="context codebook size (default 16)")
-        p.add_argument("--skill-codes", type=int, default=None, help="skill codebook size (default 16)")
+        p.add_argument("--context-codes", type=int, default=None, help="context codebook size (default 16; 0 = no GQ-VAE on the task context)")
+        p.add_argument("--skill-codes", type=int, default=None, help="skill codebook size (default 16; 0 = no GQ-VAE on the skill)")
     add_common(p)
 
 

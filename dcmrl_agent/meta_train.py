@@ -183,6 +183,22 @@ class MetaConfig:
     gq_decoder_hidden: tuple[int, ...] = (128, 128)
     #: initialise the codes from the first update's encoder outputs
     gq_data_init: bool = True
+    #: where skill codes live: ``"prior"`` (default) = in the skill prior's standardised frame,
+    #: ``u = (mean - prior_mean) / prior_std``, ``log_std - prior_log_std``, so a code is a
+    #: state-independent deviation from the state's prior and code (0, 0) is the prior itself;
+    #: ``"absolute"`` = the policy's Gaussian itself is snapped to one of K global Gaussians
+    #: (measured on the maze: KL(pi || prior) cannot reach its target and meta-training stalls)
+    skill_code_frame: Literal["prior", "absolute"] = "prior"
+
+    @property
+    def context_gq(self) -> bool:
+        """Whether the task context has a GQ-VAE (``gqvae`` on and ``context_codes > 0``)."""
+        return self.gqvae and self.context_codes > 0
+
+    @property
+    def skill_gq(self) -> bool:
+        """Whether the skill has a GQ-VAE (``gqvae`` on and ``skill_codes > 0``)."""
+        return self.gqvae and self.skill_codes > 0
 
     @property
     def method(self) -> str:
@@ -306,9 +322,11 @@ def with_switches(
             changes[name] = value
     if changes.get("quantizer", config.quantizer) not in ("gq", "vq"):
         raise ConfigError(f"unknown quantizer {changes['quantizer']!r}; known quantizers: gq, vq")
-    for name in ("context_codes", "skill_codes", "epochs"):
-        if name in changes and changes[name] < 1:
-            raise ConfigError(f"{name} must be positive, got {changes[name]}")
+    for name in ("context_codes", "skill_codes"):
+        if name in changes and changes[name] < 0:
+            raise ConfigError(f"{name} must be positive (or 0: no GQ-VAE there), got {changes[name]}")
+    if "epochs" in changes and changes["epochs"] < 1:
+        raise ConfigError(f"epochs must be positive, got {changes['epochs']}")
     return dataclasses.replace(config, **changes)
 
 
@@ -392,8 +410,9 @@ class MetaAgent(nn.Module):
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.context_gq: Optional[GQVAE] = None
         self.skill_gq: Optional[GQVAE] = None
-        if c.gqvae:
+        if c.context_gq:
             self.context_gq = GQVAE(c.context_dim, self.feature_dim, c.context_codes, c.quantizer, c.gq_mu, c.gq_decoder_hidden, generator=generator)
+        if c.skill_gq:
             self.skill_gq = GQVAE(latent_dim, obs_dim + c.context_dim, c.skill_codes, c.quantizer, c.gq_mu, c.gq_decoder_hidden, generator=generator)
         self.log_enc_prior, self.log_enc_post = _coef(c.enc_prior_coef), _coef(c.enc_post_coef)
         self.log_policy_prior, self.log_policy_post = _coef(c.policy_prior_coef), _coef(c.policy_post_coef)
@@ -426,10 +445,33 @@ class MetaAgent(nn.Module):
         """The skill Gaussian that is executed: the policy's residual Gaussian, quantised when a skill GQ-VAE is on."""
         prior_mean, prior_log_std = self.prior(obs)
         mean, log_std = self.policy(obs, context, prior_mean, prior_log_std)
+        return self.quantize_skill(mean, log_std, prior_mean, prior_log_std)
+
+    def skill_to_code_frame(
+        self, mean: torch.Tensor, log_std: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The skill Gaussian in the coordinates its codebook works in (see ``skill_code_frame``)."""
+        if self.config.skill_code_frame == "absolute":
+            return mean, log_std
+        return (mean - prior_mean) * torch.exp(-prior_log_std), log_std - prior_log_std
+
+    def skill_from_code_frame(
+        self, mean: torch.Tensor, log_std: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Inverse of :meth:`skill_to_code_frame` (``log_std`` clamped to the policy's range)."""
+        if self.config.skill_code_frame == "absolute":
+            return mean, log_std
+        c = self.config
+        return prior_mean + mean * torch.exp(prior_log_std), (prior_log_std + log_std).clamp(c.log_std_min, c.log_std_max)
+
+    def quantize_skill(
+        self, mean: torch.Tensor, log_std: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The executed skill Gaussian: ``(mean, log_std)`` snapped to its nearest skill code (straight-through)."""
         if self.skill_gq is None:
             return mean, log_std
-        q = self.skill_gq.quantize(mean, log_std)
-        return q.mean, q.log_std
+        q = self.skill_gq.quantize(*self.skill_to_code_frame(mean, log_std, prior_mean, prior_log_std))
+        return self.skill_from_code_frame(q.mean, q.log_std, prior_mean, prior_log_std)
 
     def kl_coefs(self) -> dict[str, torch.Tensor]:
         return {
@@ -448,10 +490,12 @@ class TaskBuffers:
     ``encoder_episodes`` prior-mode episodes (time order kept, for two-stage sampling).
     """
 
-    def __init__(self, n_tasks: int, obs_dim: int, latent_dim: int, config: MetaConfig, device: torch.device) -> None:
+    def __init__(
+        self, n_tasks: int, obs_dim: int, latent_dim: int, config: MetaConfig, device: torch.device, prior: Optional[nn.Module] = None
+    ) -> None:
         self.n_tasks, self.device = n_tasks, device
         self.max_episodes = config.encoder_episodes
-        self.ac = [ReplayBuffer(obs_dim, latent_dim, config.buffer_size, device) for _ in range(n_tasks)]
+        self.ac = [ReplayBuffer(obs_dim, latent_dim, config.buffer_size, device, prior=prior) for _ in range(n_tasks)]
         self.enc: list[list[torch.Tensor]] = [[] for _ in range(n_tasks)]
         self._flat: list[Optional[torch.Tensor]] = [None] * n_tasks
 
@@ -508,6 +552,24 @@ class UpdateBatch:
     next_obs: torch.Tensor
     terminated: torch.Tensor
     triplets: Optional[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = None
+    #: the skill prior's cached ``(mean, log_std, next_mean, next_log_std)``, each ``(T, B, latent)``
+    prior: Optional[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = None
+
+
+def reconstruction_target(x: torch.Tensor) -> torch.Tensor:
+    """What a GQ-VAE decoder reconstructs from ``x`` ``(..., D)``: ``x`` standardised per feature
+    over the batch (statistics detached) and divided by ``sqrt(D)``, so the summed squared error
+    is a mean over features of order one whatever the raw scale (maze positions reach 20).
+
+    Why: the reconstruction gradient reaches the encoder straight through the quantiser, and only
+    the commitment term pulls the encoder back toward its code, so the encoder settles where the two
+    balance, at a distance that grows with the reconstruction error's scale. On raw features
+    (errors in the hundreds) the encoders ran far from their codes (encoder KL above 200).
+    """
+    x = x.detach()
+    flat = x.reshape(-1, x.shape[-1])
+    std = flat.std(0, unbiased=False).clamp(min=1e-3) if flat.shape[0] > 1 else torch.ones_like(flat[0])
+    return (x - flat.mean(0)) / (std * math.sqrt(x.shape[-1]))
 
 
 def actor_critic_losses(
@@ -520,7 +582,7 @@ def actor_critic_losses(
     context: torch.Tensor,
     alpha: torch.Tensor,
     generator: torch.Generator,
-    skill_gq_target: bool = True,
+    prior: Optional[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = None,
 ) -> dict[str, torch.Tensor]:
     """KL-regularised SAC losses over skills, for ``T`` tasks of ``B`` transitions each.
 
@@ -528,6 +590,8 @@ def actor_critic_losses(
         obs, skills, next_obs: ``(T, B, .)``; ``rewards``, ``terminated``: ``(T, B, 1)``.
         context: ``(T, ctx)``; the critic sees it with gradient (it trains the encoder), the actor detached.
         alpha: ``(T, 1)`` the policy KL coefficient of each task (no gradient).
+        prior: the skill prior's ``(mean, log_std)`` of ``obs`` and of ``next_obs`` when the replay
+            buffer cached them (:attr:`~dcmrl_agent.sac.Batch.prior`); ``None`` = evaluate the prior.
 
     Returns:
         ``critic``, ``actor``, ``kl`` (``(T,)`` mean KL(pi || prior) per task, detached), ``q``, and,
@@ -538,17 +602,18 @@ def actor_critic_losses(
     T, B = obs.shape[:2]
     ctx = context[:, None, :].expand(T, B, context.shape[-1])
     ctx_d = ctx.detach()
-    with torch.no_grad():
-        prior_mean, prior_log_std = agent.prior(torch.cat([obs, next_obs], 1))
+    if prior is not None:
+        pm_now, pls_now, pm_next, pls_next = prior
+    else:
+        with torch.no_grad():
+            prior_mean, prior_log_std = agent.prior(torch.cat([obs, next_obs], 1))
         pm_now, pls_now = prior_mean[:, :B], prior_log_std[:, :B]
         pm_next, pls_next = prior_mean[:, B:], prior_log_std[:, B:]
 
     # ---- critic target (no gradients)
     with torch.no_grad():
         nm, nls = agent.policy(next_obs, ctx_d, pm_next, pls_next)
-        if agent.skill_gq is not None:
-            q_next = agent.skill_gq.quantize(nm, nls)
-            nm, nls = q_next.mean, q_next.log_std
+        nm, nls = agent.quantize_skill(nm, nls, pm_next, pls_next)
         next_z = rsample(nm, nls, generator)
         next_kl = kl_diag_gaussians(nm, nls, pm_next, pls_next)[..., None]
         if c.kl_clip > 0:
@@ -564,9 +629,9 @@ def actor_critic_losses(
     mean, log_std = agent.policy(obs, ctx_d, pm_now, pls_now)
     out: dict[str, Any] = {}
     if agent.skill_gq is not None:
-        gq_target = torch.cat([obs, ctx_d], -1)
-        gq = agent.skill_gq(mean, log_std, gq_target)
-        mean, log_std = gq.mean, gq.log_std
+        gq_target = reconstruction_target(torch.cat([obs, ctx_d], -1))
+        gq = agent.skill_gq(*agent.skill_to_code_frame(mean, log_std, pm_now, pls_now), gq_target)
+        mean, log_std = agent.skill_from_code_frame(gq.mean, gq.log_std, pm_now, pls_now)
         out["skill_gq"] = gq.losses
         out["skill_indices"] = gq.indices
         out["skill_enc"] = (gq.mean.detach(), gq.log_std.detach())
@@ -592,7 +657,7 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
         enc_mean.append(m)
         enc_log_std.append(ls)
         if agent.context_gq is not None:
-            gq = agent.context_gq(m, ls, sets.mean(-2).detach())
+            gq = agent.context_gq(m, ls, reconstruction_target(sets.mean(-2)))
             ctx_mean.append(gq.mean)
             ctx_log_std.append(gq.log_std)
             gq_losses.append((gq.losses, sets.shape[0]))
@@ -611,7 +676,8 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
     beta = torch.where(is_prior, coefs["enc_prior"], coefs["enc_post"])
 
     ac = actor_critic_losses(
-        agent, batch.obs, batch.skills, batch.rewards, batch.next_obs, batch.terminated, context, alpha, generator
+        agent, batch.obs, batch.skills, batch.rewards, batch.next_obs, batch.terminated, context, alpha, generator,
+        prior=batch.prior,
     )
     enc_loss = (beta * enc_kl).mean()
 
@@ -659,17 +725,17 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
         stats["loss/contrastive"] = ctr.detach()
 
     # ---- DCMRL: GQ-VAEs of the context and of the skill
-    if agent.context_gq is not None and agent.skill_gq is not None:
+    if agent.context_gq is not None:
         n_sets = sum(k for _, k in gq_losses)
         cgq = {key: sum(part[key] * k for part, k in gq_losses) / n_sets for key in gq_losses[0][0]}
-        sgq = ac["skill_gq"]
-        total = total + c.context_gq_weight * cgq["total"] + c.skill_gq_weight * sgq["total"]
-        for key in ("commitment", "codebook", "reconstruction", "total"):
-            stats[f"loss/context_gq_{key}"] = cgq[key].detach()
-            stats[f"loss/skill_gq_{key}"] = sgq[key].detach()
+        total = total + c.context_gq_weight * cgq["total"]
+        stats.update({f"loss/context_gq_{key}": v.detach() for key, v in cgq.items()})
         stats["_context_indices"] = torch.cat(ctx_indices)
+    if agent.skill_gq is not None:
+        sgq = ac["skill_gq"]
+        total = total + c.skill_gq_weight * sgq["total"]
+        stats.update({f"loss/skill_gq_{key}": v.detach() for key, v in sgq.items()})
         stats["_skill_indices"] = ac["skill_indices"]
-        stats["_context_enc"] = (mean.detach(), log_std.detach())
     stats["total"] = total
     return stats
 
@@ -685,8 +751,8 @@ def progress_fields(config: MetaConfig) -> list[str]:
     ]  # fmt: skip
     if config.contrastive:
         fields_.append("loss/contrastive")
-    if config.gqvae:
-        for part in ("context", "skill"):
+    for part, on in (("context", config.context_gq), ("skill", config.skill_gq)):
+        if on:
             fields_ += [f"loss/{part}_gq_{k}" for k in ("commitment", "codebook", "reconstruction", "total")]
             fields_ += [f"{part}_codes_used", f"{part}_usage_fraction", f"{part}_perplexity"]
     fields_.append("time_s")
@@ -834,7 +900,7 @@ def meta_train(
     gen = torch.Generator().manual_seed(seed)
     agent = MetaAgent(config, skill_cfg.obs_dim, skill_cfg.latent_dim, skills.prior, gen).to(dev)
     optimizer = torch.optim.Adam(agent.trainable(), lr=config.lr, betas=(0.9, 0.999), **_fast_adam_kwargs(dev))
-    buffers = TaskBuffers(n_tasks, skill_cfg.obs_dim, skill_cfg.latent_dim, config, dev)
+    buffers = TaskBuffers(n_tasks, skill_cfg.obs_dim, skill_cfg.latent_dim, config, dev, prior=agent.prior)
     rng = np.random.default_rng(seed)
     epoch = env_steps = episodes = updates = 0
     elapsed = 0.0
@@ -915,6 +981,7 @@ def meta_train(
             prior_sets, post_sets,
             torch.stack([b.obs for b in rows]), torch.stack([b.actions for b in rows]), torch.stack([b.rewards for b in rows]),
             torch.stack([b.next_obs for b in rows]), torch.stack([b.terminated for b in rows]), triplets,
+            tuple(torch.stack([b.prior[i] for b in rows]) for i in range(4)),  # type: ignore[index]
         )  # fmt: skip
 
     from tqdm.auto import tqdm
@@ -951,8 +1018,8 @@ def meta_train(
             per_update = (config.prior_tasks_per_update + config.posterior_tasks_per_update) * config.batch_per_task
             n_updates = config.updates_per_epoch or max(1, math.ceil(config.reuse_rate * new_transitions / per_update))
             sums: dict[str, torch.Tensor] = {}
-            ctx_counts = torch.zeros(config.context_codes, dtype=torch.long)
-            skill_counts = torch.zeros(config.skill_codes, dtype=torch.long)
+            ctx_counts = torch.zeros(max(config.context_codes, 1), dtype=torch.long)
+            skill_counts = torch.zeros(max(config.skill_codes, 1), dtype=torch.long)
             for _ in range(n_updates):
                 batch = sample_batch()
                 if config.gqvae and config.gq_data_init and not gq_initialised:
@@ -965,10 +1032,10 @@ def meta_train(
                 with torch.no_grad():
                     torch._foreach_lerp_(list(agent.critic_target.parameters()), list(agent.critic.parameters()), config.tau)
                 updates += 1
-                if config.gqvae:
+                if config.context_gq:
                     ctx_counts += torch.bincount(stats.pop("_context_indices").reshape(-1).cpu(), minlength=config.context_codes)
+                if config.skill_gq:
                     skill_counts += torch.bincount(stats.pop("_skill_indices").reshape(-1).cpu(), minlength=config.skill_codes)
-                    stats.pop("_context_enc")
                 for key, value in stats.items():
                     sums[key] = sums.get(key, 0.0) + value.detach()
             epoch += 1
@@ -988,8 +1055,9 @@ def meta_train(
                 **{k: float(v) / n_updates for k, v in sums.items()},
                 "time_s": round(elapsed, 3),
             }  # fmt: skip
-            if config.gqvae:
+            if config.context_gq:
                 row.update(_usage(ctx_counts, "context_"))
+            if config.skill_gq:
                 row.update(_usage(skill_counts, "skill_"))
             progress.write(row)
             last_row = row
@@ -1007,13 +1075,15 @@ def meta_train(
 @torch.no_grad()
 def _init_codebooks(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator) -> None:
     """Data-dependent codebook initialisation: every code copies a random encoder output of ``batch``."""
-    assert agent.context_gq is not None and agent.skill_gq is not None
     sets = [s for s in (batch.prior_sets, batch.post_sets) if s.shape[0] > 0]
     outs = [agent.encoder(s) for s in sets]
     mean, log_std = torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
-    agent.context_gq.codebook.restart_dead_codes_(torch.zeros(agent.context_gq.num_codes), mean, log_std, generator)
+    if agent.context_gq is not None:
+        agent.context_gq.codebook.restart_dead_codes_(torch.zeros(agent.context_gq.num_codes), mean, log_std, generator)
+    if agent.skill_gq is None:
+        return
     T, B = batch.obs.shape[:2]
     ctx = mean[:, None, :].expand(T, B, -1)
     pm, pls = agent.prior(batch.obs)
-    sm, sls = agent.policy(batch.obs, ctx, pm, pls)
+    sm, sls = agent.skill_to_code_frame(*agent.policy(batch.obs, ctx, pm, pls), pm, pls)
     agent.skill_gq.codebook.restart_dead_codes_(torch.zeros(agent.skill_gq.num_codes), sm, sls, generator)

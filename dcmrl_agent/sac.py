@@ -80,6 +80,9 @@ class Batch:
     rewards: torch.Tensor  # (B, 1)
     next_obs: torch.Tensor
     terminated: torch.Tensor  # (B, 1), 1.0 where the episode ended by termination (no bootstrap)
+    #: the frozen prior's ``(mean, log_std, next_mean, next_log_std)`` of ``obs`` / ``next_obs``,
+    #: when the buffer caches them (``ReplayBuffer(prior=...)``); ``None`` = compute on demand
+    prior: Optional[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = None
 
 
 class ReplayBuffer:
@@ -88,12 +91,25 @@ class ReplayBuffer:
     Each row packs ``obs | action | reward | next_obs | terminated``, so a minibatch is a single
     gather; :attr:`obs`, :attr:`actions`, ... are column views of it. Truncated (time-limit)
     transitions are stored with ``terminated=0`` so the target bootstraps.
+
+    With a frozen ``prior`` (``obs -> (mean, log_std)`` of dimension ``action_dim``), each row also
+    caches the prior's Gaussians of ``obs`` and ``next_obs``, computed once when the transition is
+    added: a transition is sampled many times, and the prior never changes, so updates skip its
+    forward pass (:attr:`Batch.prior`).
     """
 
-    def __init__(self, obs_dim: int, action_dim: int, capacity: int, device: str | torch.device = "cpu") -> None:
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        capacity: int,
+        device: str | torch.device = "cpu",
+        prior: Optional[PriorFn] = None,
+    ) -> None:
         self.capacity = int(capacity)
         self.device = torch.device(device)
         self.obs_dim, self.action_dim = obs_dim, action_dim
+        self.prior = prior
         o, a = obs_dim, action_dim
         self._cols = {
             "obs": slice(0, o),
@@ -102,7 +118,12 @@ class ReplayBuffer:
             "next_obs": slice(o + a + 1, 2 * o + a + 1),
             "terminated": slice(2 * o + a + 1, 2 * o + a + 2),
         }
-        self.data = torch.zeros(self.capacity, 2 * o + a + 2, device=self.device)
+        width = 2 * o + a + 2
+        if prior is not None:
+            for name in ("prior_mean", "prior_log_std", "next_prior_mean", "next_prior_log_std"):
+                self._cols[name] = slice(width, width + a)
+                width += a
+        self.data = torch.zeros(self.capacity, width, device=self.device)
         self.pos = 0
         self.size = 0
 
@@ -133,10 +154,13 @@ class ReplayBuffer:
         def col(x: Any, width: int) -> torch.Tensor:
             return torch.as_tensor(np.asarray(x, dtype=np.float32).reshape(n, width))
 
-        return torch.cat(
-            [col(obs, self.obs_dim), col(actions, self.action_dim), col(rewards, 1), col(next_obs, self.obs_dim), col(terminated, 1)],
-            dim=1,
-        ).to(self.device)
+        parts = [col(obs, self.obs_dim), col(actions, self.action_dim), col(rewards, 1), col(next_obs, self.obs_dim), col(terminated, 1)]
+        parts = [x.to(self.device) for x in parts]
+        if self.prior is not None:
+            with torch.no_grad():
+                mean, log_std = self.prior(torch.cat([parts[0], parts[3]]))
+            parts += [mean[:n], log_std[:n], mean[n:], log_std[n:]]
+        return torch.cat(parts, dim=1)
 
     def add(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool) -> None:
         """Store one transition."""
@@ -162,7 +186,10 @@ class ReplayBuffer:
         idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=gen_device).to(self.device)
         rows = self.data[idx]
         c = self._cols
-        return Batch(rows[:, c["obs"]], rows[:, c["actions"]], rows[:, c["rewards"]], rows[:, c["next_obs"]], rows[:, c["terminated"]])
+        prior = None
+        if self.prior is not None:
+            prior = (rows[:, c["prior_mean"]], rows[:, c["prior_log_std"]], rows[:, c["next_prior_mean"]], rows[:, c["next_prior_log_std"]])
+        return Batch(rows[:, c["obs"]], rows[:, c["actions"]], rows[:, c["rewards"]], rows[:, c["next_obs"]], rows[:, c["terminated"]], prior)
 
     def state_dict(self) -> dict[str, Any]:
         """The filled part of the buffer (for checkpoints)."""
@@ -170,6 +197,11 @@ class ReplayBuffer:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         n = int(state["size"])
+        if state["data"].shape[1:] != self.data.shape[1:]:
+            raise ValueError(
+                f"replay buffer state has rows of width {tuple(state['data'].shape[1:])}, this buffer "
+                f"{tuple(self.data.shape[1:])} (different dimensions, or saved with/without a cached prior)"
+            )
         self.data[:n] = state["data"].to(self.device)
         self.pos, self.size = int(state["pos"]), n
 
@@ -251,6 +283,11 @@ class KLSAC(nn.Module):
         return z[0] if single else z
 
     # ---------------------------------------------------------------------------------- learning
+    def make_buffer(self, capacity: int) -> ReplayBuffer:
+        """A replay buffer for this agent; it caches the prior's outputs unless the prior is N(0, I)."""
+        prior = None if isinstance(self.prior, StandardNormalPrior) else self.prior
+        return ReplayBuffer(self.obs_dim, self.action_dim, capacity, self.device, prior=prior)
+
     @property
     def kl_coef(self) -> float:
         """The current KL coefficient alpha."""
@@ -263,8 +300,11 @@ class KLSAC(nn.Module):
         """
         c = self.config
         gen = self.generator
-        with torch.no_grad():
-            prior_mean, prior_log_std = self.prior(torch.cat([batch.obs, batch.next_obs]))
+        if batch.prior is not None:
+            prior_mean, prior_log_std, prior_mean_next, prior_log_std_next = batch.prior
+        else:
+            with torch.no_grad():
+                prior_mean, prior_log_std = self.prior(torch.cat([batch.obs, batch.next_obs]))
             prior_mean_next, prior_log_std_next = prior_mean[len(batch.obs) :], prior_log_std[len(batch.obs) :]
             prior_mean, prior_log_std = prior_mean[: len(batch.obs)], prior_log_std[: len(batch.obs)]
         features = self.encoder(batch.obs)
@@ -433,7 +473,7 @@ def learn(
     """
     c = agent.config
     callback = callback or Callback()
-    buffer = ReplayBuffer(agent.obs_dim, agent.action_dim, c.buffer_size, agent.device)
+    buffer = agent.make_buffer(c.buffer_size)
     agent.replay_buffer = buffer
     records: list[EpisodeRecord] = []
     callback.on_training_start(agent)

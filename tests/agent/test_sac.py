@@ -7,7 +7,7 @@ import torch
 from gymnasium import spaces
 
 from dcmrl_agent.config import SACConfig, sac_preset
-from dcmrl_agent.nets import GaussianMLP
+from dcmrl_agent.nets import GaussianMLP, init_params_
 from dcmrl_agent.sac import KLSAC, Callback, ReplayBuffer, learn
 
 CFG = dataclasses.replace(sac_preset("smoke"), hidden_sizes=(32, 32), batch_size=32)
@@ -156,3 +156,41 @@ def test_learn_calls_back_and_counts_low_level_steps():
     assert [r.env_steps for r in records] == [80, 160, 240, 320] and rec.steps == 32
     assert agent.n_updates == 32 - 10 + 1
     assert isinstance(SACConfig().hidden_sizes, tuple)
+
+
+def _prior(obs_dim=4, act_dim=3):
+    return init_params_(GaussianMLP(obs_dim, act_dim, [16, 16]), torch.Generator().manual_seed(3)).requires_grad_(False)
+
+
+def test_buffer_caches_the_prior_of_each_transition():
+    prior = _prior()
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(4, 3, 50, prior=prior)
+    buf.add_batch(rng.normal(size=(30, 4)), rng.normal(size=(30, 3)), rng.normal(size=30), rng.normal(size=(30, 4)), np.zeros(30))
+    buf.add(rng.normal(size=4), rng.normal(size=3), 1.0, rng.normal(size=4), False)
+    batch = buf.sample(64, torch.Generator().manual_seed(0))
+    mean, log_std, next_mean, next_log_std = batch.prior
+    with torch.no_grad():
+        want_mean, want_log_std = prior(batch.obs)
+        want_next_mean, want_next_log_std = prior(batch.next_obs)
+    for got, want in ((mean, want_mean), (log_std, want_log_std), (next_mean, want_next_mean), (next_log_std, want_next_log_std)):
+        assert got.shape == (64, 3)
+        torch.testing.assert_close(got, want)
+    with pytest.raises(ValueError, match="width"):
+        ReplayBuffer(4, 3, 50).load_state_dict(buf.state_dict())
+
+
+def test_update_with_cached_prior_matches_evaluating_it():
+    prior = _prior()
+    rng = np.random.default_rng(1)
+    data = (rng.normal(size=(100, 4)), rng.normal(size=(100, 3)), rng.normal(size=100), rng.normal(size=(100, 4)), rng.random(100) < 0.1)
+    stats = []
+    for cached in (False, True):
+        agent = KLSAC(4, 3, CFG, prior=prior, seed=0)
+        buf = agent.make_buffer(100) if cached else ReplayBuffer(4, 3, 100)
+        assert (buf.prior is not None) == cached
+        buf.add_batch(*data)
+        stats.append([agent.update(buf.sample(32, agent.generator)) for _ in range(3)])
+    for a, b in zip(*stats):
+        for key in a:
+            torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6)
