@@ -38,6 +38,7 @@ from dcmrl_agent.meta_train import (
     actor_critic_losses,
     domain_of_env,
     episode_features,
+    gq_loss,
     load_meta_agent,
     make_env,
 )
@@ -250,7 +251,7 @@ def adapt(
             )
             loss = out["critic"] + out["actor"] + log_alpha * (config.target_kl - out["kl"].mean())
             if "skill_gq" in out and config.finetune_skill_codebook:
-                loss = loss + meta_cfg.skill_gq_weight * out["skill_gq"]["total"]
+                loss = loss + gq_loss(out["skill_gq"], meta_cfg.skill_gq_weight, meta_cfg)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

@@ -181,8 +181,19 @@ class MetaConfig:
     skill_gq_weight: float = 1e-4
     #: hidden layers of both GQ decoders
     gq_decoder_hidden: tuple[int, ...] = (128, 128)
-    #: initialise the codes from the first update's encoder outputs
+    #: initialise the context codes (and skill codes with skill_code_frame="absolute") from the first update's encoder outputs
     gq_data_init: bool = True
+    #: weight of the commitment term (encoder toward its code) in the total loss, separate from the
+    #: part weights above: it must hold its own against the critic's gradient, which reaches the
+    #: encoders straight through the quantisers (with 1e-5 / 1e-4 the encoders ran away from their codes)
+    gq_commitment_weight: float = 1.0
+    #: re-initialise, after every epoch's updates, each code no input matched during the epoch to a
+    #: random encoder output of the last update (otherwise codes collapsed to one or two in use)
+    gq_restart_dead: bool = True
+    #: downstream use of the quantised Gaussians: True = the matched codes are what the critic and the
+    #: actor see and what is executed; False = the encoders' own Gaussians are, and the GQ-VAEs only
+    #: cluster them through their losses
+    gq_execute: bool = True
     #: where skill codes live: ``"prior"`` (default) = in the skill prior's standardised frame,
     #: ``u = (mean - prior_mean) / prior_std``, ``log_std - prior_log_std``, so a code is a
     #: state-independent deviation from the state's prior and code (0, 0) is the prior itself;
@@ -235,7 +246,9 @@ def _meta_quick(domain: str) -> MetaConfig:
     """Sized to meta-train on DCMRLMaze-train10-v0 in about an hour on a 2-core CPU.
 
     Measured: ~14 s per epoch with one torch thread (100 updates of 10 tasks x 256 transitions ~12 s,
-    20 lockstep episodes of 2000 steps ~2 s), so 200 epochs ~47 min.
+    20 lockstep episodes of 2000 steps ~2 s), so 200 epochs ~47 min. The kitchen's physics is ~150x
+    slower per step (one epoch over all 23 orderings took ~80 s on a busy machine), so its quick
+    preset meta-trains on 10 orderings for 50 epochs.
     """
     return dataclasses.replace(
         _meta_paper(domain),
@@ -249,7 +262,8 @@ def _meta_quick(domain: str) -> MetaConfig:
         batch_per_task=256,
         buffer_size=20_000 if domain == "maze" else 3_000,
         encoder_episodes=4,
-        epochs=200 if domain == "maze" else 100,
+        epochs=200 if domain == "maze" else 50,
+        tasks=0 if domain == "maze" else 10,  # kitchen: the first 10 of the 23 training orderings
         updates_per_epoch=100,
         checkpoint_every=5,
         contrastive_batch=16,
@@ -393,6 +407,8 @@ class MetaAgent(nn.Module):
     def __init__(self, config: MetaConfig, obs_dim: int, latent_dim: int, skill_prior: nn.Module, generator: torch.Generator) -> None:
         super().__init__()
         c = config
+        if c.skill_code_frame not in ("prior", "absolute"):
+            raise ConfigError(f"unknown skill_code_frame {c.skill_code_frame!r}; known: prior, absolute")
         self.config = c
         self.obs_dim, self.latent_dim = obs_dim, latent_dim
         self.feature_dim = feature_dim(obs_dim, latent_dim)
@@ -413,7 +429,18 @@ class MetaAgent(nn.Module):
         if c.context_gq:
             self.context_gq = GQVAE(c.context_dim, self.feature_dim, c.context_codes, c.quantizer, c.gq_mu, c.gq_decoder_hidden, generator=generator)
         if c.skill_gq:
-            self.skill_gq = GQVAE(latent_dim, obs_dim + c.context_dim, c.skill_codes, c.quantizer, c.gq_mu, c.gq_decoder_hidden, generator=generator)
+            spread = math.sqrt(2.0 * c.policy_prior_target / latent_dim) if c.skill_code_frame == "prior" else 1.0
+            self.skill_gq = GQVAE(
+                latent_dim, obs_dim + c.context_dim, c.skill_codes, c.quantizer, c.gq_mu, c.gq_decoder_hidden,
+                init_mean_std=spread, generator=generator,
+            )  # fmt: skip
+            if c.skill_code_frame == "prior":
+                # code 0 is the prior itself; the others start as deviations whose KL to the prior
+                # is about the policy's prior-mode KL target (mean u ~ N(0, spread^2), scale 1)
+                with torch.no_grad():
+                    self.skill_gq.codebook.means[0] = 0.0
+                    if self.skill_gq.codebook.log_scales is not None:
+                        self.skill_gq.codebook.log_scales[0] = 0.0
         self.log_enc_prior, self.log_enc_post = _coef(c.enc_prior_coef), _coef(c.enc_post_coef)
         self.log_policy_prior, self.log_policy_post = _coef(c.policy_prior_coef), _coef(c.policy_post_coef)
 
@@ -435,7 +462,7 @@ class MetaAgent(nn.Module):
     def context_dist(self, transitions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Encode sets ``(T, n, feat)``: ``(mean, log_std)`` of the encoder and the (quantised) context Gaussian."""
         mean, log_std = self.encoder(transitions)
-        if self.context_gq is None:
+        if self.context_gq is None or not self.config.gq_execute:
             return mean, log_std, mean, log_std
         q = self.context_gq.quantize(mean, log_std)
         return mean, log_std, q.mean, q.log_std
@@ -468,7 +495,7 @@ class MetaAgent(nn.Module):
         self, mean: torch.Tensor, log_std: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The executed skill Gaussian: ``(mean, log_std)`` snapped to its nearest skill code (straight-through)."""
-        if self.skill_gq is None:
+        if self.skill_gq is None or not self.config.gq_execute:
             return mean, log_std
         q = self.skill_gq.quantize(*self.skill_to_code_frame(mean, log_std, prior_mean, prior_log_std))
         return self.skill_from_code_frame(q.mean, q.log_std, prior_mean, prior_log_std)
@@ -631,7 +658,8 @@ def actor_critic_losses(
     if agent.skill_gq is not None:
         gq_target = reconstruction_target(torch.cat([obs, ctx_d], -1))
         gq = agent.skill_gq(*agent.skill_to_code_frame(mean, log_std, pm_now, pls_now), gq_target)
-        mean, log_std = agent.skill_from_code_frame(gq.mean, gq.log_std, pm_now, pls_now)
+        if c.gq_execute:
+            mean, log_std = agent.skill_from_code_frame(gq.mean, gq.log_std, pm_now, pls_now)
         out["skill_gq"] = gq.losses
         out["skill_indices"] = gq.indices
         out["skill_enc"] = (gq.mean.detach(), gq.log_std.detach())
@@ -641,6 +669,11 @@ def actor_critic_losses(
     actor_loss = (alpha * kl - q_pi).mean()
     out.update(critic=critic_loss, actor=actor_loss, kl=kl.detach().mean(1), q=q.detach().mean())
     return out
+
+
+def gq_loss(losses: dict[str, torch.Tensor], weight: float, config: MetaConfig) -> torch.Tensor:
+    """A GQ-VAE's share of the total: ``weight * (mu * codebook + reconstruction) + gq_commitment_weight * commitment``."""
+    return weight * (config.gq_mu * losses["codebook"] + losses["reconstruction"]) + config.gq_commitment_weight * losses["commitment"]
 
 
 def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator) -> dict[str, Any]:
@@ -658,8 +691,8 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
         enc_log_std.append(ls)
         if agent.context_gq is not None:
             gq = agent.context_gq(m, ls, reconstruction_target(sets.mean(-2)))
-            ctx_mean.append(gq.mean)
-            ctx_log_std.append(gq.log_std)
+            ctx_mean.append(gq.mean if c.gq_execute else m)
+            ctx_log_std.append(gq.log_std if c.gq_execute else ls)
             gq_losses.append((gq.losses, sets.shape[0]))
             ctx_indices.append(gq.indices)
         else:
@@ -728,12 +761,12 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
     if agent.context_gq is not None:
         n_sets = sum(k for _, k in gq_losses)
         cgq = {key: sum(part[key] * k for part, k in gq_losses) / n_sets for key in gq_losses[0][0]}
-        total = total + c.context_gq_weight * cgq["total"]
+        total = total + gq_loss(cgq, c.context_gq_weight, c)
         stats.update({f"loss/context_gq_{key}": v.detach() for key, v in cgq.items()})
         stats["_context_indices"] = torch.cat(ctx_indices)
     if agent.skill_gq is not None:
         sgq = ac["skill_gq"]
-        total = total + c.skill_gq_weight * sgq["total"]
+        total = total + gq_loss(sgq, c.skill_gq_weight, c)
         stats.update({f"loss/skill_gq_{key}": v.detach() for key, v in sgq.items()})
         stats["_skill_indices"] = ac["skill_indices"]
     stats["total"] = total
@@ -801,7 +834,8 @@ def load_meta_agent(run_dir: str | os.PathLike[str], device: str | torch.device 
     record = load_config_json(run_dir)
     if record.get("stage") != STAGE:
         raise CheckpointError(f"{run_dir!r} is a {record.get('stage')!r} run, not a {STAGE!r} run")
-    config = from_dict(MetaConfig, record["config"])
+    # runs written before skill codes moved to the prior's frame used the policy's Gaussian itself
+    config = from_dict(MetaConfig, {"skill_code_frame": "absolute", **record["config"]})
     state = load_checkpoint(os.path.join(run_dir, CHECKPOINT_NAME), ["agent", "epoch"], map_location="cpu")
     dev = resolve_device(device)
     skills, _ = load_skill_model(record["skills"], dev)
@@ -1023,7 +1057,7 @@ def meta_train(
             for _ in range(n_updates):
                 batch = sample_batch()
                 if config.gqvae and config.gq_data_init and not gq_initialised:
-                    _init_codebooks(agent, batch, gen)
+                    _restart_codes(agent, batch, None, None, gen, initial=True)
                     gq_initialised = True
                 stats = meta_losses(agent, batch, gen)
                 optimizer.zero_grad(set_to_none=True)
@@ -1038,6 +1072,8 @@ def meta_train(
                     skill_counts += torch.bincount(stats.pop("_skill_indices").reshape(-1).cpu(), minlength=config.skill_codes)
                 for key, value in stats.items():
                     sums[key] = sums.get(key, 0.0) + value.detach()
+            if config.gqvae and config.gq_restart_dead:
+                _restart_codes(agent, batch, ctx_counts, skill_counts, gen)
             epoch += 1
 
             # ---- progress row
@@ -1073,17 +1109,30 @@ def meta_train(
 
 
 @torch.no_grad()
-def _init_codebooks(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator) -> None:
-    """Data-dependent codebook initialisation: every code copies a random encoder output of ``batch``."""
+def _restart_codes(
+    agent: MetaAgent,
+    batch: UpdateBatch,
+    ctx_counts: Optional[torch.Tensor],
+    skill_counts: Optional[torch.Tensor],
+    generator: torch.Generator,
+    initial: bool = False,
+) -> None:
+    """Move codes with a zero count onto random encoder outputs of ``batch`` (``None`` = every code).
+
+    ``initial=True`` is the data-dependent initialisation of the first update; it leaves skill codes
+    in the prior's frame alone (they keep their spread around the prior, as policy outputs start at ~0).
+    """
     sets = [s for s in (batch.prior_sets, batch.post_sets) if s.shape[0] > 0]
     outs = [agent.encoder(s) for s in sets]
     mean, log_std = torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
     if agent.context_gq is not None:
-        agent.context_gq.codebook.restart_dead_codes_(torch.zeros(agent.context_gq.num_codes), mean, log_std, generator)
-    if agent.skill_gq is None:
+        counts = torch.zeros(agent.context_gq.num_codes) if ctx_counts is None else ctx_counts
+        agent.context_gq.codebook.restart_dead_codes_(counts, mean, log_std, generator)
+    if agent.skill_gq is None or (initial and agent.config.skill_code_frame == "prior"):
         return
     T, B = batch.obs.shape[:2]
     ctx = mean[:, None, :].expand(T, B, -1)
     pm, pls = agent.prior(batch.obs)
     sm, sls = agent.skill_to_code_frame(*agent.policy(batch.obs, ctx, pm, pls), pm, pls)
-    agent.skill_gq.codebook.restart_dead_codes_(torch.zeros(agent.skill_gq.num_codes), sm, sls, generator)
+    counts = torch.zeros(agent.skill_gq.num_codes) if skill_counts is None else skill_counts
+    agent.skill_gq.codebook.restart_dead_codes_(counts, sm, sls, generator)

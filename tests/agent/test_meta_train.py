@@ -17,6 +17,7 @@ from dcmrl_agent.meta_train import (
     meta_losses,
     meta_preset,
     progress_fields,
+    reconstruction_target,
 )
 from dcmrl_agent.nets import init_params_
 from dcmrl_agent.skills import STAGE, SkillModel
@@ -92,6 +93,102 @@ def test_switches_change_what_is_trained(skills, tmp_path):
     assert record["method"] == "simpl" and not record["config"]["contrastive"] and not record["config"]["gqvae"]
     cols = list(read_csv(tmp_path / "simpl" / "progress.csv")[0])
     assert "loss/contrastive" not in cols and not any("gq" in c for c in cols)
+
+
+def test_a_zero_codebook_size_switches_that_gq_vae_off(skills, tmp_path):
+    assert meta(skills, tmp_path / "ctx", "--skill-codes", "0", "--epochs", "1") == 0
+    cols = list(read_csv(tmp_path / "ctx" / "progress.csv")[0])
+    assert "loss/context_gq_total" in cols and "context_perplexity" in cols
+    assert not any(c.startswith(("loss/skill_gq", "skill_")) for c in cols)
+    agent = load_checkpoint(tmp_path / "ctx" / CHECKPOINT_NAME)["agent"]
+    assert any(k.startswith("context_gq.") for k in agent) and not any(k.startswith("skill_gq.") for k in agent)
+    assert progress_fields(dataclasses.replace(meta_preset("smoke"), context_codes=0)) == [
+        c for c in progress_fields(meta_preset("smoke")) if "context_" not in c
+    ]
+
+
+def _agent(**changes):
+    cfg = dataclasses.replace(meta_preset("smoke"), **changes)
+    skill = init_params_(SkillModel(skill_preset("smoke")), torch.Generator().manual_seed(2))
+    return MetaAgent(cfg, 4, 10, skill.prior, torch.Generator().manual_seed(0))
+
+
+def test_skill_codes_are_deviations_from_the_prior():
+    agent = _agent()
+    assert agent.config.skill_code_frame == "prior"
+    obs = torch.randn(6, 4, generator=torch.Generator().manual_seed(3))
+    pm, pls = agent.prior(obs)
+    with torch.no_grad():  # code 0 = (0, 0) in the prior's frame, every other code far away
+        agent.skill_gq.codebook.means.fill_(5.0)
+        agent.skill_gq.codebook.log_scales.fill_(1.0)
+        agent.skill_gq.codebook.means[0] = 0.0
+        agent.skill_gq.codebook.log_scales[0] = 0.0
+    # a policy close to the prior in every state is snapped to exactly the state's prior
+    mean, log_std = agent.quantize_skill(pm + 0.01, pls - 0.01, pm, pls)
+    torch.testing.assert_close(mean, pm)
+    torch.testing.assert_close(log_std, pls)
+    # the frames round-trip, and code k means the same deviation (in prior units) in every state
+    u, lr = agent.skill_to_code_frame(pm + 2 * pls.exp(), pls + 0.5, pm, pls)
+    torch.testing.assert_close(u, torch.full_like(u, 2.0))
+    torch.testing.assert_close(lr, torch.full_like(lr, 0.5))
+    back = agent.skill_from_code_frame(u, lr, pm, pls)
+    torch.testing.assert_close(back[0], pm + 2 * pls.exp())
+
+    absolute = _agent(skill_code_frame="absolute")
+    assert absolute.skill_to_code_frame(pm, pls, pm, pls)[0] is pm
+
+
+def _batch(agent, T=3, B=5, seed=1):
+    g = torch.Generator().manual_seed(seed)
+    feat = agent.feature_dim
+
+    def r(*shape):
+        return torch.randn(*shape, generator=g)
+
+    return UpdateBatch(r(1, 4, feat), r(2, 8, feat), r(T, B, 4), r(T, B, 10), r(T, B, 1), r(T, B, 4), torch.zeros(T, B, 1))
+
+
+def test_dead_codes_restart_onto_encoder_outputs_and_used_codes_stay():
+    from dcmrl_agent.meta_train import _restart_codes
+
+    agent = _agent()
+    batch = _batch(agent)
+    for gq in (agent.context_gq, agent.skill_gq):
+        with torch.no_grad():
+            gq.codebook.means.fill_(50.0)
+    used = torch.tensor([1] + [0] * (agent.config.context_codes - 1))
+    _restart_codes(agent, batch, used, torch.tensor([0, 3, 0, 0]), torch.Generator().manual_seed(0))
+    ctx = agent.context_gq.codebook.means
+    assert torch.all(ctx[0] == 50.0) and torch.all(ctx[1:].abs() < 50.0)
+    sk = agent.skill_gq.codebook.means
+    assert torch.all(sk[1] == 50.0) and torch.all(sk[[0, 2, 3]].abs() < 50.0)
+
+
+def test_soft_gq_executes_the_encoders_own_gaussians():
+    agent = _agent(gq_execute=False)
+    obs = torch.randn(6, 4, generator=torch.Generator().manual_seed(3))
+    ctx = torch.randn(6, agent.config.context_dim, generator=torch.Generator().manual_seed(4))
+    pm, pls = agent.prior(obs)
+    torch.testing.assert_close(agent.policy_dist(obs, ctx), agent.policy(obs, ctx, pm, pls))
+    sets = torch.randn(2, 5, agent.feature_dim, generator=torch.Generator().manual_seed(5))
+    m, ls, cm, cls = agent.context_dist(sets)
+    assert cm is m and cls is ls
+    stats = meta_losses(agent, _batch(agent), torch.Generator().manual_seed(0))
+    assert float(stats["loss/skill_gq_commitment"]) > 0  # the GQ-VAEs are still trained
+    stats["total"].backward()
+    assert agent.skill_gq.codebook.means.grad.abs().sum() > 0
+
+
+def test_reconstruction_targets_are_standardised():
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(3, 50, 8, generator=g) * torch.tensor([1.0, 20.0, 0.1, 5.0, 1.0, 1.0, 3.0, 100.0]) + 7.0
+    t = reconstruction_target(x)
+    flat = t.reshape(-1, 8)
+    torch.testing.assert_close(flat.mean(0), torch.zeros(8), atol=1e-5, rtol=0)
+    assert float(flat.pow(2).sum(-1).mean()) == pytest.approx(1.0, rel=1e-4)  # summed error of order one
+    torch.testing.assert_close(reconstruction_target(1000 * x), t)  # scale-free
+    constant = reconstruction_target(torch.ones(4, 3))
+    assert torch.isfinite(constant).all() and float(constant.abs().max()) == 0.0
 
 
 def test_gradients_go_where_they_should():
