@@ -251,7 +251,7 @@ def adapt(
             )
             loss = out["critic"] + out["actor"] + log_alpha * (config.target_kl - out["kl"].mean())
             if "skill_gq" in out and config.finetune_skill_codebook:
-                loss = loss + gq_loss(out["skill_gq"], meta_cfg.skill_gq_weight, meta_cfg)
+                loss = loss + gq_loss(out["skill_gq"], meta_cfg.skill_gq_weight, meta_cfg.skill_commitment_weight, meta_cfg.gq_mu)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

@@ -183,17 +183,23 @@ class MetaConfig:
     gq_decoder_hidden: tuple[int, ...] = (128, 128)
     #: initialise the context codes (and skill codes with skill_code_frame="absolute") from the first update's encoder outputs
     gq_data_init: bool = True
-    #: weight of the commitment term (encoder toward its code) in the total loss, separate from the
-    #: part weights above: it must hold its own against the critic's gradient, which reaches the
-    #: encoders straight through the quantisers (with 1e-5 / 1e-4 the encoders ran away from their codes)
-    gq_commitment_weight: float = 1.0
+    #: weights of the commitment terms (encoder toward its code) in the total loss, separate from
+    #: the part weights above (default: the same). When the codes are executed, the critic's and the
+    #: actor's gradients reach the encoders straight through the quantisers and only this term pulls
+    #: them back: at 1e-5 the context encoder ran away from its codes (KL > 200), at 1.0 it was pinned
+    #: to them and stopped telling tasks apart, and a skill policy at 1.0 was pinned to the prior
+    context_commitment_weight: float = 1e-5
+    skill_commitment_weight: float = 1e-4
     #: re-initialise, after every epoch's updates, each code no input matched during the epoch to a
-    #: random encoder output of the last update (otherwise codes collapsed to one or two in use)
-    gq_restart_dead: bool = True
-    #: downstream use of the quantised Gaussians: True = the matched codes are what the critic and the
-    #: actor see and what is executed; False = the encoders' own Gaussians are, and the GQ-VAEs only
-    #: cluster them through their losses
-    gq_execute: bool = True
+    #: random encoder output of the last update (without it the context codes collapsed to one or two)
+    context_restart_dead: bool = True
+    skill_restart_dead: bool = True
+    #: downstream use of the quantised Gaussians: True = the matched code is what the critic and the
+    #: actor see and what is executed; False (default) = the encoder's own Gaussian is, and the GQ-VAE
+    #: clusters it through its losses. Executing the codes stalled meta-training on the maze in every
+    #: variant measured (see the README's DCMRL notes), hence the default
+    context_gq_execute: bool = False
+    skill_gq_execute: bool = False
     #: where skill codes live: ``"prior"`` (default) = in the skill prior's standardised frame,
     #: ``u = (mean - prior_mean) / prior_std``, ``log_std - prior_log_std``, so a code is a
     #: state-independent deviation from the state's prior and code (0, 0) is the prior itself;
@@ -462,7 +468,7 @@ class MetaAgent(nn.Module):
     def context_dist(self, transitions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Encode sets ``(T, n, feat)``: ``(mean, log_std)`` of the encoder and the (quantised) context Gaussian."""
         mean, log_std = self.encoder(transitions)
-        if self.context_gq is None or not self.config.gq_execute:
+        if self.context_gq is None or not self.config.context_gq_execute:
             return mean, log_std, mean, log_std
         q = self.context_gq.quantize(mean, log_std)
         return mean, log_std, q.mean, q.log_std
@@ -495,7 +501,7 @@ class MetaAgent(nn.Module):
         self, mean: torch.Tensor, log_std: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The executed skill Gaussian: ``(mean, log_std)`` snapped to its nearest skill code (straight-through)."""
-        if self.skill_gq is None or not self.config.gq_execute:
+        if self.skill_gq is None or not self.config.skill_gq_execute:
             return mean, log_std
         q = self.skill_gq.quantize(*self.skill_to_code_frame(mean, log_std, prior_mean, prior_log_std))
         return self.skill_from_code_frame(q.mean, q.log_std, prior_mean, prior_log_std)
@@ -658,7 +664,7 @@ def actor_critic_losses(
     if agent.skill_gq is not None:
         gq_target = reconstruction_target(torch.cat([obs, ctx_d], -1))
         gq = agent.skill_gq(*agent.skill_to_code_frame(mean, log_std, pm_now, pls_now), gq_target)
-        if c.gq_execute:
+        if c.skill_gq_execute:
             mean, log_std = agent.skill_from_code_frame(gq.mean, gq.log_std, pm_now, pls_now)
         out["skill_gq"] = gq.losses
         out["skill_indices"] = gq.indices
@@ -671,9 +677,9 @@ def actor_critic_losses(
     return out
 
 
-def gq_loss(losses: dict[str, torch.Tensor], weight: float, config: MetaConfig) -> torch.Tensor:
-    """A GQ-VAE's share of the total: ``weight * (mu * codebook + reconstruction) + gq_commitment_weight * commitment``."""
-    return weight * (config.gq_mu * losses["codebook"] + losses["reconstruction"]) + config.gq_commitment_weight * losses["commitment"]
+def gq_loss(losses: dict[str, torch.Tensor], weight: float, commitment_weight: float, mu: float) -> torch.Tensor:
+    """A GQ-VAE's share of the total: ``weight * (mu * codebook + reconstruction) + commitment_weight * commitment``."""
+    return weight * (mu * losses["codebook"] + losses["reconstruction"]) + commitment_weight * losses["commitment"]
 
 
 def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator) -> dict[str, Any]:
@@ -691,8 +697,8 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
         enc_log_std.append(ls)
         if agent.context_gq is not None:
             gq = agent.context_gq(m, ls, reconstruction_target(sets.mean(-2)))
-            ctx_mean.append(gq.mean if c.gq_execute else m)
-            ctx_log_std.append(gq.log_std if c.gq_execute else ls)
+            ctx_mean.append(gq.mean if c.context_gq_execute else m)
+            ctx_log_std.append(gq.log_std if c.context_gq_execute else ls)
             gq_losses.append((gq.losses, sets.shape[0]))
             ctx_indices.append(gq.indices)
         else:
@@ -761,12 +767,12 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
     if agent.context_gq is not None:
         n_sets = sum(k for _, k in gq_losses)
         cgq = {key: sum(part[key] * k for part, k in gq_losses) / n_sets for key in gq_losses[0][0]}
-        total = total + gq_loss(cgq, c.context_gq_weight, c)
+        total = total + gq_loss(cgq, c.context_gq_weight, c.context_commitment_weight, c.gq_mu)
         stats.update({f"loss/context_gq_{key}": v.detach() for key, v in cgq.items()})
         stats["_context_indices"] = torch.cat(ctx_indices)
     if agent.skill_gq is not None:
         sgq = ac["skill_gq"]
-        total = total + gq_loss(sgq, c.skill_gq_weight, c)
+        total = total + gq_loss(sgq, c.skill_gq_weight, c.skill_commitment_weight, c.gq_mu)
         stats.update({f"loss/skill_gq_{key}": v.detach() for key, v in sgq.items()})
         stats["_skill_indices"] = ac["skill_indices"]
     stats["total"] = total
@@ -1072,7 +1078,7 @@ def meta_train(
                     skill_counts += torch.bincount(stats.pop("_skill_indices").reshape(-1).cpu(), minlength=config.skill_codes)
                 for key, value in stats.items():
                     sums[key] = sums.get(key, 0.0) + value.detach()
-            if config.gqvae and config.gq_restart_dead:
+            if config.gqvae and (config.context_restart_dead or config.skill_restart_dead):
                 _restart_codes(agent, batch, ctx_counts, skill_counts, gen)
             epoch += 1
 
@@ -1125,10 +1131,11 @@ def _restart_codes(
     sets = [s for s in (batch.prior_sets, batch.post_sets) if s.shape[0] > 0]
     outs = [agent.encoder(s) for s in sets]
     mean, log_std = torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
-    if agent.context_gq is not None:
+    c = agent.config
+    if agent.context_gq is not None and (initial or c.context_restart_dead):
         counts = torch.zeros(agent.context_gq.num_codes) if ctx_counts is None else ctx_counts
         agent.context_gq.codebook.restart_dead_codes_(counts, mean, log_std, generator)
-    if agent.skill_gq is None or (initial and agent.config.skill_code_frame == "prior"):
+    if agent.skill_gq is None or (initial and c.skill_code_frame == "prior") or not (initial or c.skill_restart_dead):
         return
     T, B = batch.obs.shape[:2]
     ctx = mean[:, None, :].expand(T, B, -1)

@@ -114,7 +114,7 @@ def _agent(**changes):
 
 
 def test_skill_codes_are_deviations_from_the_prior():
-    agent = _agent()
+    agent = _agent(skill_gq_execute=True)
     assert agent.config.skill_code_frame == "prior"
     obs = torch.randn(6, 4, generator=torch.Generator().manual_seed(3))
     pm, pls = agent.prior(obs)
@@ -165,7 +165,7 @@ def test_dead_codes_restart_onto_encoder_outputs_and_used_codes_stay():
 
 
 def test_soft_gq_executes_the_encoders_own_gaussians():
-    agent = _agent(gq_execute=False)
+    agent = _agent(context_gq_execute=False, skill_gq_execute=False)
     obs = torch.randn(6, 4, generator=torch.Generator().manual_seed(3))
     ctx = torch.randn(6, agent.config.context_dim, generator=torch.Generator().manual_seed(4))
     pm, pls = agent.prior(obs)
