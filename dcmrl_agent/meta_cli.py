@@ -33,6 +33,10 @@ def _meta_args(p: argparse.ArgumentParser, add_common: Callable[[argparse.Argume
         p.add_argument("--quantizer", choices=("gq", "vq"), default=None, help="Gaussian codes (gq, default) or plain vector codes (vq)")
         p.add_argument("--context-codes", type=int, default=None, help="context codebook size (default 16; 0 = no GQ-VAE on the task context)")
         p.add_argument("--skill-codes", type=int, default=None, help="skill codebook size (default 16; 0 = no GQ-VAE on the skill)")
+        p.add_argument(
+            "--execute-codes", action="store_true",
+            help="the critic, actor and collector use the matched codes (default: the encoders' own Gaussians, clustered by the GQ-VAEs)",
+        )  # fmt: skip
     add_common(p)
 
 
@@ -82,6 +86,7 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
             context_codes=args.context_codes,
             skill_codes=args.skill_codes,
             epochs=args.epochs,
+            execute_codes=True if args.execute_codes else None,
         )
     result = meta_train(
         config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,

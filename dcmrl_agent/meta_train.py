@@ -32,12 +32,24 @@ collected transition is reused: ``reuse_rate * new transitions / transitions per
 Choices of this implementation (the paper leaves them open; see also :class:`MetaConfig`):
 
 * the context GQ-VAE reconstructs the mean transition feature of the conditioning set (a fixed-size
-  summary of the set ``X``); the skill GQ-VAE reconstructs the policy's input ``(s, sg[c])``;
-* the KL terms are computed on the encoder's / policy's own Gaussian (before quantisation) for the
-  encoder and on the quantised Gaussian (what is executed) for the policy;
-* codebooks are initialised from data on the first update (each code copies a random encoder
-  output of that batch), because random codes far from the skill prior make the first skills
-  useless;
+  summary of the set ``X``); the skill GQ-VAE reconstructs the policy's input ``(s, sg[c])``; both
+  targets are standardised (:func:`reconstruction_target`);
+* by default the GQ-VAEs *cluster* the encoders' Gaussians (their three losses train the codes, the
+  decoders and, through commitment and reconstruction, the encoders) while the critic, the actor
+  and the collector use the encoders' own Gaussians (``context_gq_execute`` / ``skill_gq_execute``
+  = False). Executing the matched codes instead (True) is implemented and tested, but on the maze
+  it stalled meta-training in every variant measured: executed context codes stopped carrying task
+  information (the policy's prior- and posterior-mode KLs became identical), and skills snapped to
+  16 global Gaussians could not get near the state-dependent skill prior, so the policy's KL
+  coefficient grew 200-fold and the Q-values went negative;
+* skill codes live in the skill prior's standardised frame (``skill_code_frame="prior"``): a code is
+  a deviation ``((mean - prior_mean) / prior_std, log_std - prior_log_std)``, the same in every
+  state, and code 0 starts as the prior itself;
+* the KL terms are computed on the encoder's own Gaussian for the encoder and on the executed
+  Gaussian for the policy;
+* context codes are initialised from data on the first update (each code copies a random encoder
+  output of that batch), skill codes spread around the prior; after every epoch, codes no input
+  matched are restarted onto random encoder outputs (``*_restart_dead``);
 * posterior contexts for an epoch's posterior-mode episodes come from the encoder buffer as it was
   before the epoch's prior-mode episodes (they are collected in the same lockstep batch).
 
@@ -333,9 +345,12 @@ def with_switches(
     context_codes: Optional[int] = None,
     skill_codes: Optional[int] = None,
     epochs: Optional[int] = None,
+    execute_codes: Optional[bool] = None,
 ) -> MetaConfig:
     """``config`` with the ablation switches that are not ``None`` applied (the CLI's flags)."""
     changes: dict[str, Any] = {}
+    if execute_codes is not None:
+        changes.update(context_gq_execute=execute_codes, skill_gq_execute=execute_codes)
     for name, value in (("contrastive", contrastive), ("gqvae", gqvae), ("quantizer", quantizer),
                         ("context_codes", context_codes), ("skill_codes", skill_codes), ("epochs", epochs)):  # fmt: skip
         if value is not None:

@@ -1,5 +1,5 @@
 name: kitchen-ablations
-description: DCMRL ablations on the kitchen - without the contrastive loss, without GQ-VAE, VQ codes instead of Gaussian codes, and codebook sizes 8 to 128.
+description: DCMRL ablations on the kitchen - without the contrastive loss, without GQ-VAE, VQ codes instead of Gaussian codes, executing the matched codes, and codebook sizes 8 to 128.
 domain: kitchen
 preset: paper
 dataset: {episodes: 600, seed: 0}
@@ -14,6 +14,7 @@ methods:
   - {name: dcmrl-no-contrastive, method: dcmrl, args: [--no-contrastive]}
   - {name: dcmrl-no-gqvae, method: dcmrl, args: [--no-gqvae]}
   - {name: dcmrl-vq, method: dcmrl, args: [--quantizer, vq]}
+  - {name: dcmrl-execute-codes, method: dcmrl, args: [--execute-codes]}
   - {name: dcmrl-codes-8, method: dcmrl, args: [--context-codes, "8", --skill-codes, "8"]}
   - {name: dcmrl-codes-32, method: dcmrl, args: [--context-codes, "32", --skill-codes, "32"]}
   - {name: dcmrl-codes-64, method: dcmrl, args: [--context-codes, "64", --skill-codes, "64"]}

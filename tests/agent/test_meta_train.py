@@ -86,6 +86,12 @@ def test_switches_change_what_is_trained(skills, tmp_path):
     assert agent["skill_gq.codebook.means"].shape == (3, 10)
     assert "skill_gq.codebook.log_scales" not in agent  # vector codes
 
+    assert meta(skills, tmp_path / "exec", "--execute-codes", "--epochs", "1") == 0
+    import json
+
+    record = json.loads((tmp_path / "exec" / "config.json").read_text())["config"]
+    assert record["context_gq_execute"] and record["skill_gq_execute"]
+
     assert meta(skills, tmp_path / "simpl", "--epochs", "1", command=("baseline", "simpl")) == 0
     import json
 
