@@ -11,7 +11,8 @@ Reads every finished trial under ``OUT`` (``trial/**/stage.json`` with ``run/epi
   env, with the levels the papers report drawn for reference;
 - ``trajectories.png`` (maze, when trials saved ``run/trajectories.npz``): adaptation trajectories at
   episodes 20, 40 and 100, like the paper's qualitative figure;
-- ``meta_training.png``: training-task success over the meta-training epochs of each meta stage.
+- ``meta_training.png``: training-task success (kitchen: subtasks completed in order) over the
+  meta-training epochs of each meta stage.
 """
 
 from __future__ import annotations
@@ -232,10 +233,11 @@ def plot_trajectories(runs: list[dict[str, Any]], out: Path) -> Optional[Path]:
 
 
 def plot_meta_training(out: Path, window: int) -> Optional[Path]:
-    """Training-task success over meta-training epochs, one line per finished meta stage."""
+    """Training-task success (kitchen: subtasks completed in order) over meta-training epochs, one line per meta stage."""
     from dcmrl_envs.maze.plot import pyplot
 
     curves = []
+    kitchen = False
     for stage_file in sorted(out.glob("meta/*/" + STAGE)):
         progress = stage_file.parent / RUN / "progress.csv"
         if not progress.exists():
@@ -243,9 +245,11 @@ def plot_meta_training(out: Path, window: int) -> Optional[Path]:
         config = json.loads(stage_file.read_text())
         with progress.open(newline="") as f:
             rows = list(csv.DictReader(f))
-        if rows and "train_success" in rows[0]:
+        kitchen = kitchen or "kitchen" in str(config.get("env", "")).lower()
+        column = "train_return" if "kitchen" in str(config.get("env", "")).lower() else "train_success"
+        if rows and column in rows[0]:
             label = f"{config['method']}{' ' + ' '.join(config['args']) if config.get('args') else ''}, seed {config['seed']}"
-            curves.append((label, np.array([float(r["train_success"]) for r in rows])))
+            curves.append((label, np.array([float(r[column]) for r in rows])))
     if not curves:
         return None
     plt = pyplot()
@@ -253,8 +257,9 @@ def plot_meta_training(out: Path, window: int) -> Optional[Path]:
     for label, y in curves:
         ax.plot(np.arange(1, len(y) + 1), smooth(y, window), label=label)
     ax.set_xlabel("meta-training epoch")
-    ax.set_ylabel(f"training-task success (mean of last {window} epochs)")
-    ax.set_ylim(-0.02, 1.02)
+    what = "training-task subtasks in order" if kitchen else "training-task success"
+    ax.set_ylabel(f"{what}\n(mean of last {window} epochs)")
+    ax.set_ylim(-0.02, 4.08 if kitchen else 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
