@@ -12,8 +12,8 @@
    conditioning transitions. After each episode the learner takes ``gradient_steps`` updates per
    high-level step of that episode (the episode-level equivalent of SAC's one update per step).
 
-``episodes.csv`` has the shared schema ``episode, env_steps, return, success`` plus
-``conditioning`` (1 for the conditioning episodes, 0 for fine-tuning episodes); ``env_steps``
+``episodes.csv`` has the shared schema ``episode, env_steps, return, success`` (kitchen: plus
+``subtasks``, those credited in order) plus ``conditioning`` (1 for the conditioning episodes, 0 for fine-tuning episodes); ``env_steps``
 counts low-level steps from the first conditioning episode on. In the maze, ``trajectories.npz``
 holds each episode's positions at its skill boundaries (key ``episode_<n>``, ``n`` as in the CSV).
 """
@@ -43,10 +43,11 @@ from dcmrl_agent.meta_train import (
     make_env,
 )
 from dcmrl_agent.sac import ReplayBuffer, _fast_adam_kwargs
-from dcmrl_agent.utils import CSVLog, resolve_device
+from dcmrl_agent.utils import EPISODE_FIELDS as BASE_EPISODE_FIELDS
+from dcmrl_agent.utils import CSVLog, episode_fields, resolve_device, subtasks_of
 
 STAGE = "adapt"
-EPISODE_FIELDS = ("episode", "env_steps", "return", "success", "conditioning")
+EPISODE_FIELDS = (*BASE_EPISODE_FIELDS, "conditioning")
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,8 @@ def adapt(
     horizon, bound = skills.config.horizon, meta_cfg.latent_bound
     gen = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
-    log = CSVLog(os.path.join(out_dir, "episodes.csv"), EPISODE_FIELDS)
+    fields = episode_fields(env_id, ("conditioning",))
+    log = CSVLog(os.path.join(out_dir, "episodes.csv"), fields)
     env_steps = 0
     episode = 0
 
@@ -183,7 +185,10 @@ def adapt(
     def write(ep: EpisodeResult, conditioning: bool) -> None:
         nonlocal env_steps, episode
         env_steps += ep.length
-        log.write({"episode": episode, "env_steps": env_steps, "return": ep.ret, "success": int(ep.success), "conditioning": int(conditioning)})
+        row = {"episode": episode, "env_steps": env_steps, "return": ep.ret, "success": int(ep.success), "conditioning": int(conditioning)}
+        if "subtasks" in fields:
+            row["subtasks"] = subtasks_of(ep.info)
+        log.write(row)
         if meta_cfg.domain == "maze" and ep.high_level_steps:
             trajectories[f"episode_{episode}"] = np.concatenate([ep.obs[:, :2], ep.next_obs[-1:, :2]])
         episode += 1

@@ -13,7 +13,7 @@ Subcommands::
 Every subcommand writes ``config.json`` under ``--out`` and refuses to touch an existing run
 unless ``--resume`` is given (``baseline spirl`` and ``baseline sac`` cannot resume: they refuse ``--resume``).
 Baselines write ``episodes.csv`` (``episode, env_steps, return,
-success``: one row per training episode).
+success``, and ``subtasks`` in the kitchen: one row per training episode).
 """
 
 from __future__ import annotations
@@ -23,9 +23,6 @@ import os
 import sys
 from collections.abc import Sequence
 from typing import Any, Optional
-
-EPISODE_FIELDS = ("episode", "env_steps", "return", "success")
-
 
 def _domain_of(name: str) -> str:
     return "kitchen" if "kitchen" in name.lower() else "maze"
@@ -139,7 +136,7 @@ def _baseline_spirl(args: argparse.Namespace) -> int:
     from dcmrl_agent.sac import KLSAC, Callback, learn
     from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
     from dcmrl_agent.skills import load_skill_model
-    from dcmrl_agent.utils import CSVLog, resolve_device
+    from dcmrl_agent.utils import CSVLog, episode_fields, resolve_device, subtasks_of
 
     config = baseline_preset(args.preset, _domain_of(args.env))
     episodes = args.episodes if args.episodes is not None else config.episodes
@@ -161,11 +158,15 @@ def _baseline_spirl(args: argparse.Namespace) -> int:
     low = _make_task_env(args.env, args.task, config.max_episode_steps)
     env = SkillEnv(low, TorchSkillPolicy(model, device), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
     agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.sac, prior=model.prior, device=device, seed=args.seed)
-    log = CSVLog(os.path.join(args.out, "episodes.csv"), EPISODE_FIELDS)
+    fields = episode_fields(args.env)
+    log = CSVLog(os.path.join(args.out, "episodes.csv"), fields)
 
     class _Episodes(Callback):
         def on_episode_end(self, agent: KLSAC, record: Any) -> None:
-            log.write({"episode": record.episode, "env_steps": record.env_steps, "return": record.ret, "success": int(record.success)})
+            row = {"episode": record.episode, "env_steps": record.env_steps, "return": record.ret, "success": int(record.success)}
+            if "subtasks" in fields:
+                row["subtasks"] = subtasks_of(record.info)
+            log.write(row)
 
     records = learn(agent, env, episodes, seed=args.seed, callback=_Episodes())
     save_checkpoint(os.path.join(args.out, CHECKPOINT_NAME), agent.training_state())
@@ -182,7 +183,7 @@ def _baseline_sac(args: argparse.Namespace) -> int:
 
     from dcmrl_agent.checkpoint import save_config_json
     from dcmrl_agent.config import baseline_preset, to_dict
-    from dcmrl_agent.utils import CSVLog, resolve_device
+    from dcmrl_agent.utils import CSVLog, episode_fields, resolve_device, subtasks_of
 
     config = baseline_preset(args.preset, _domain_of(args.env))
     episodes = args.episodes if args.episodes is not None else config.episodes
@@ -210,7 +211,8 @@ def _baseline_sac(args: argparse.Namespace) -> int:
         seed=args.seed,
         verbose=0,
     )
-    log = CSVLog(os.path.join(args.out, "episodes.csv"), EPISODE_FIELDS)
+    fields = episode_fields(args.env)
+    log = CSVLog(os.path.join(args.out, "episodes.csv"), fields)
 
     class _Episodes(BaseCallback):
         """Writes one episodes.csv row per finished episode; stops after ``episodes``."""
@@ -225,7 +227,10 @@ def _baseline_sac(args: argparse.Namespace) -> int:
             if self.locals["dones"][0]:
                 info = self.locals["infos"][0]
                 success = bool(info.get("is_success", info.get("success", False)))
-                log.write({"episode": self.done, "env_steps": self.num_timesteps, "return": self.ret, "success": int(success)})
+                row = {"episode": self.done, "env_steps": self.num_timesteps, "return": self.ret, "success": int(success)}
+                if "subtasks" in fields:
+                    row["subtasks"] = subtasks_of(info)
+                log.write(row)
                 self.done += 1
                 self.ret = 0.0
             return self.done < episodes

@@ -32,7 +32,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Optional, Protocol
 
 import gymnasium as gym
@@ -394,6 +394,7 @@ class EpisodeRecord:
     ret: float
     success: bool
     length: int  # high-level steps of this episode
+    info: dict[str, Any] = field(default_factory=dict)  # the last step's info
 
 
 class Callback:
@@ -502,7 +503,7 @@ def learn(
         # ---- episode end
         if terminated or truncated:
             success = bool(info.get("is_success", info.get("success", False)))
-            record = EpisodeRecord(len(records), env_steps, ep_return, success, ep_len)
+            record = EpisodeRecord(len(records), env_steps, ep_return, success, ep_len, dict(info))
             records.append(record)
             callback.on_episode_end(agent, record)
             if logger is not None and len(records) % log_interval == 0:

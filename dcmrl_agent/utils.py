@@ -29,6 +29,20 @@ def resolve_device(device: str | torch.device = "auto") -> torch.device:
     return dev
 
 
+#: the columns every target-task run writes to ``episodes.csv`` (the benchmark report's schema)
+EPISODE_FIELDS: tuple[str, ...] = ("episode", "env_steps", "return", "success")
+
+
+def episode_fields(env_id: str, extra: Sequence[str] = ()) -> tuple[str, ...]:
+    """The ``episodes.csv`` columns for ``env_id``: :data:`EPISODE_FIELDS`, ``subtasks`` for a kitchen env, then ``extra``."""
+    return EPISODE_FIELDS + (("subtasks",) if "kitchen" in env_id.lower() else ()) + tuple(extra)
+
+
+def subtasks_of(info: Mapping[str, Any]) -> int:
+    """Subtasks credited in order so far, from a kitchen env's ``info["completed"]`` (0 without it)."""
+    return len(info.get("completed", ()))
+
+
 class CSVLog:
     """An append-only CSV file with a fixed header (``progress.csv``, ``episodes.csv``).
 

@@ -44,3 +44,11 @@ def test_sac_baseline(tmp_path):
                  "--preset", "smoke", "--seed", "0", "--out", str(out), "--device", "cpu"]) == 0  # fmt: skip
     rows = read_csv(out / "episodes.csv")
     assert len(rows) == 2 and rows[-1]["env_steps"] == "200"
+
+
+def test_episode_fields_and_subtasks():
+    from dcmrl_agent.utils import episode_fields, subtasks_of
+
+    assert episode_fields("DCMRLMaze-target-v0") == ("episode", "env_steps", "return", "success")
+    assert episode_fields("DCMRLKitchen-target-v0", ("conditioning",))[-2:] == ("subtasks", "conditioning")
+    assert subtasks_of({"completed": ("microwave", "kettle")}) == 2 and subtasks_of({}) == 0

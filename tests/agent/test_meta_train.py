@@ -280,4 +280,16 @@ def test_kitchen_smoke_meta_training_and_adaptation(tmp_path):
     adapt_out = tmp_path / "kadapt"
     args = ["adapt", "--meta", str(out), "--env", "DCMRLKitchen-target-v0", "--task", "2", "--out", str(adapt_out)]
     assert main([*args, "--device", "cpu", "--no-progress"]) == 0
-    assert [r["conditioning"] for r in read_csv(adapt_out / "episodes.csv")] == ["1", "1", "0", "0"]
+    rows = read_csv(adapt_out / "episodes.csv")
+    assert [r["conditioning"] for r in rows] == ["1", "1", "0", "0"]
+    assert list(rows[0]) == ["episode", "env_steps", "return", "success", "subtasks", "conditioning"]
+    # the kitchen rewards only subtasks credited in order, so both columns count the same thing
+    assert all(int(r["subtasks"]) == round(float(r["return"])) for r in rows)
+
+    spirl_out = tmp_path / "kspirl"
+    args = ["baseline", "spirl", "--env", "DCMRLKitchen-target-v0", "--task", "2", "--skills", skills,
+            "--episodes", "2", "--preset", "smoke", "--out", str(spirl_out)]  # fmt: skip
+    assert main([*args, "--device", "cpu"]) == 0
+    rows = read_csv(spirl_out / "episodes.csv")
+    assert len(rows) == 2 and list(rows[0]) == ["episode", "env_steps", "return", "success", "subtasks"]
+    assert all(int(r["subtasks"]) == round(float(r["return"])) for r in rows)
