@@ -1,5 +1,5 @@
 name: maze-quick
-description: CPU-sized maze comparison (quick presets) on 3 target tasks, 2 adaptation seeds of one meta-training (seed 0).
+description: CPU-sized maze comparison (quick presets) on 3 target tasks, 2 adaptation seeds of one meta-training (seed 0). Measured on a shared 2-core CPU - 75 min wall time with --workers 2.
 domain: maze
 preset: quick
 dataset: {preset: quick, seed: 0}
