@@ -604,10 +604,11 @@ class UpdateBatch:
     prior: Optional[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = None
 
 
-def reconstruction_target(x: torch.Tensor) -> torch.Tensor:
+def reconstruction_target(x: torch.Tensor, reference: Optional[torch.Tensor] = None) -> torch.Tensor:
     """What a GQ-VAE decoder reconstructs from ``x`` ``(..., D)``: ``x`` standardised per feature
-    over the batch (statistics detached) and divided by ``sqrt(D)``, so the summed squared error
-    is a mean over features of order one whatever the raw scale (maze positions reach 20).
+    with the statistics of ``reference`` (``(..., D)``, default ``x``; detached) and divided by
+    ``sqrt(D)``, so the summed squared error is a mean over features of order one whatever the raw
+    scale (maze positions reach 20).
 
     Why: the reconstruction gradient reaches the encoder straight through the quantiser, and only
     the commitment term pulls the encoder back toward its code, so the encoder settles where the two
@@ -615,7 +616,7 @@ def reconstruction_target(x: torch.Tensor) -> torch.Tensor:
     (errors in the hundreds) the encoders ran far from their codes (encoder KL above 200).
     """
     x = x.detach()
-    flat = x.reshape(-1, x.shape[-1])
+    flat = (x if reference is None else reference.detach()).reshape(-1, x.shape[-1])
     std = flat.std(0, unbiased=False).clamp(min=1e-3) if flat.shape[0] > 1 else torch.ones_like(flat[0])
     return (x - flat.mean(0)) / (std * math.sqrt(x.shape[-1]))
 
@@ -703,6 +704,7 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
     n_prior = batch.prior_sets.shape[0]
     # ---- contexts: prior-mode and posterior-mode sets through the encoder (and the context GQ-VAE)
     enc_mean, enc_log_std, gq_losses, ctx_indices = [], [], [], []
+    all_transitions = torch.cat([batch.prior_sets.reshape(-1, batch.prior_sets.shape[-1]), batch.post_sets.reshape(-1, batch.post_sets.shape[-1])])
     ctx_mean, ctx_log_std = [], []
     for sets in (batch.prior_sets, batch.post_sets):
         if sets.shape[0] == 0:
@@ -711,7 +713,8 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
         enc_mean.append(m)
         enc_log_std.append(ls)
         if agent.context_gq is not None:
-            gq = agent.context_gq(m, ls, reconstruction_target(sets.mean(-2)))
+            # the set's mean feature, standardised with the statistics of every transition in the update
+            gq = agent.context_gq(m, ls, reconstruction_target(sets.mean(-2), all_transitions))
             ctx_mean.append(gq.mean if c.context_gq_execute else m)
             ctx_log_std.append(gq.log_std if c.context_gq_execute else ls)
             gq_losses.append((gq.losses, sets.shape[0]))
@@ -855,8 +858,12 @@ def load_meta_agent(run_dir: str | os.PathLike[str], device: str | torch.device 
     record = load_config_json(run_dir)
     if record.get("stage") != STAGE:
         raise CheckpointError(f"{run_dir!r} is a {record.get('stage')!r} run, not a {STAGE!r} run")
-    # runs written before skill codes moved to the prior's frame used the policy's Gaussian itself
-    config = from_dict(MetaConfig, {"skill_code_frame": "absolute", **record["config"]})
+    if record["config"].get("gqvae", True) and "skill_code_frame" not in record["config"]:
+        raise CheckpointError(
+            f"{run_dir!r} was meta-trained by an older dcmrl whose GQ-VAEs acted differently (executed codes, "
+            "absolute skill codes); meta-train it again"
+        )
+    config = from_dict(MetaConfig, record["config"])
     state = load_checkpoint(os.path.join(run_dir, CHECKPOINT_NAME), ["agent", "epoch"], map_location="cpu")
     dev = resolve_device(device)
     skills, _ = load_skill_model(record["skills"], dev)

@@ -8,7 +8,7 @@ import os
 import pytest
 import torch
 
-from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint, save_config_json
+from dcmrl_agent.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint, save_checkpoint, save_config_json
 from dcmrl_agent.cli import main
 from dcmrl_agent.config import skill_preset, to_dict
 from dcmrl_agent.meta_train import (
@@ -113,6 +113,27 @@ def test_a_zero_codebook_size_switches_that_gq_vae_off(skills, tmp_path):
     ]
 
 
+def test_runs_of_an_older_dcmrl_are_refused_clearly(skills, tmp_path):
+    import json
+
+    from dcmrl_agent.meta_train import load_meta_agent
+
+    out = tmp_path / "old"
+    assert meta(skills, out, "--epochs", "1") == 0
+    load_meta_agent(out)  # loads as it is
+    record = json.loads((out / "config.json").read_text())
+    del record["config"]["skill_code_frame"]
+    (out / "config.json").write_text(json.dumps(record))
+    with pytest.raises(CheckpointError, match="older dcmrl"):
+        load_meta_agent(out)
+    # without GQ-VAEs (an old SiMPL run) nothing changed, so the age check lets it through; this
+    # checkpoint then fails only because it holds GQ weights
+    record["config"]["gqvae"] = record["config"]["contrastive"] = False
+    (out / "config.json").write_text(json.dumps(record))
+    with pytest.raises(CheckpointError, match="does not match"):
+        load_meta_agent(out)
+
+
 def _agent(**changes):
     cfg = dataclasses.replace(meta_preset("smoke"), **changes)
     skill = init_params_(SkillModel(skill_preset("smoke")), torch.Generator().manual_seed(2))
@@ -193,6 +214,8 @@ def test_reconstruction_targets_are_standardised():
     torch.testing.assert_close(flat.mean(0), torch.zeros(8), atol=1e-5, rtol=0)
     assert float(flat.pow(2).sum(-1).mean()) == pytest.approx(1.0, rel=1e-4)  # summed error of order one
     torch.testing.assert_close(reconstruction_target(1000 * x), t)  # scale-free
+    ref = torch.randn(200, 8, generator=g) * 3.0 + 1.0
+    torch.testing.assert_close(reconstruction_target(x, ref), (x - ref.mean(0)) / (ref.std(0, unbiased=False) * 8**0.5))
     constant = reconstruction_target(torch.ones(4, 3))
     assert torch.isfinite(constant).all() and float(constant.abs().max()) == 0.0
 
