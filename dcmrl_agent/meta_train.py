@@ -220,12 +220,12 @@ class MetaConfig:
     skill_code_frame: Literal["prior", "absolute"] = "prior"
 
     @property
-    def context_gq(self) -> bool:
+    def has_context_gq(self) -> bool:
         """Whether the task context has a GQ-VAE (``gqvae`` on and ``context_codes > 0``)."""
         return self.gqvae and self.context_codes > 0
 
     @property
-    def skill_gq(self) -> bool:
+    def has_skill_gq(self) -> bool:
         """Whether the skill has a GQ-VAE (``gqvae`` on and ``skill_codes > 0``)."""
         return self.gqvae and self.skill_codes > 0
 
@@ -447,9 +447,9 @@ class MetaAgent(nn.Module):
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.context_gq: Optional[GQVAE] = None
         self.skill_gq: Optional[GQVAE] = None
-        if c.context_gq:
+        if c.has_context_gq:
             self.context_gq = GQVAE(c.context_dim, self.feature_dim, c.context_codes, c.quantizer, c.gq_mu, c.gq_decoder_hidden, generator=generator)
-        if c.skill_gq:
+        if c.has_skill_gq:
             spread = math.sqrt(2.0 * c.policy_prior_target / latent_dim) if c.skill_code_frame == "prior" else 1.0
             self.skill_gq = GQVAE(
                 latent_dim, obs_dim + c.context_dim, c.skill_codes, c.quantizer, c.gq_mu, c.gq_decoder_hidden,
@@ -684,7 +684,6 @@ def actor_critic_losses(
             mean, log_std = agent.skill_from_code_frame(gq.mean, gq.log_std, pm_now, pls_now)
         out["skill_gq"] = gq.losses
         out["skill_indices"] = gq.indices
-        out["skill_enc"] = (gq.mean.detach(), gq.log_std.detach())
     z = rsample(mean, log_std, generator)
     kl = kl_diag_gaussians(mean, log_std, pm_now, pls_now)  # (T, B)
     q_pi = agent.critic(torch.cat([obs, ctx_d, z], -1).reshape(T * B, -1), detach_params=True).amin(0).reshape(T, B)
@@ -704,7 +703,7 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
     n_prior = batch.prior_sets.shape[0]
     # ---- contexts: prior-mode and posterior-mode sets through the encoder (and the context GQ-VAE)
     enc_mean, enc_log_std, gq_losses, ctx_indices = [], [], [], []
-    all_transitions = torch.cat([batch.prior_sets.reshape(-1, batch.prior_sets.shape[-1]), batch.post_sets.reshape(-1, batch.post_sets.shape[-1])])
+    all_transitions = torch.cat([s.reshape(-1, s.shape[-1]) for s in (batch.prior_sets, batch.post_sets)])
     ctx_mean, ctx_log_std = [], []
     for sets in (batch.prior_sets, batch.post_sets):
         if sets.shape[0] == 0:
@@ -808,7 +807,7 @@ def progress_fields(config: MetaConfig) -> list[str]:
     ]  # fmt: skip
     if config.contrastive:
         fields_.append("loss/contrastive")
-    for part, on in (("context", config.context_gq), ("skill", config.skill_gq)):
+    for part, on in (("context", config.has_context_gq), ("skill", config.has_skill_gq)):
         if on:
             fields_ += [f"loss/{part}_gq_{k}" for k in ("commitment", "codebook", "reconstruction", "total")]
             fields_ += [f"{part}_codes_used", f"{part}_usage_fraction", f"{part}_perplexity"]
@@ -1094,9 +1093,9 @@ def meta_train(
                 with torch.no_grad():
                     torch._foreach_lerp_(list(agent.critic_target.parameters()), list(agent.critic.parameters()), config.tau)
                 updates += 1
-                if config.context_gq:
+                if config.has_context_gq:
                     ctx_counts += torch.bincount(stats.pop("_context_indices").reshape(-1).cpu(), minlength=config.context_codes)
-                if config.skill_gq:
+                if config.has_skill_gq:
                     skill_counts += torch.bincount(stats.pop("_skill_indices").reshape(-1).cpu(), minlength=config.skill_codes)
                 for key, value in stats.items():
                     sums[key] = sums.get(key, 0.0) + value.detach()
@@ -1119,9 +1118,9 @@ def meta_train(
                 **{k: float(v) / n_updates for k, v in sums.items()},
                 "time_s": round(elapsed, 3),
             }  # fmt: skip
-            if config.context_gq:
+            if config.has_context_gq:
                 row.update(_usage(ctx_counts, "context_"))
-            if config.skill_gq:
+            if config.has_skill_gq:
                 row.update(_usage(skill_counts, "skill_"))
             progress.write(row)
             last_row = row
