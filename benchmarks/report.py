@@ -245,8 +245,9 @@ def plot_meta_training(out: Path, window: int) -> Optional[Path]:
         config = json.loads(stage_file.read_text())
         with progress.open(newline="") as f:
             rows = list(csv.DictReader(f))
-        kitchen = kitchen or "kitchen" in str(config.get("env", "")).lower()
-        column = "train_return" if "kitchen" in str(config.get("env", "")).lower() else "train_success"
+        stage_kitchen = "kitchen" in str(config.get("env", "")).lower()
+        kitchen = kitchen or stage_kitchen
+        column = "train_return" if stage_kitchen else "train_success"
         if rows and column in rows[0]:
             label = f"{config['method']}{' ' + ' '.join(config['args']) if config.get('args') else ''}, seed {config['seed']}"
             curves.append((label, np.array([float(r[column]) for r in rows])))

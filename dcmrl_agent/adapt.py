@@ -44,7 +44,7 @@ from dcmrl_agent.meta_train import (
 )
 from dcmrl_agent.sac import ReplayBuffer, _fast_adam_kwargs
 from dcmrl_agent.utils import EPISODE_FIELDS as BASE_EPISODE_FIELDS
-from dcmrl_agent.utils import CSVLog, episode_fields, resolve_device, subtasks_of
+from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, resolve_device
 
 STAGE = "adapt"
 EPISODE_FIELDS = (*BASE_EPISODE_FIELDS, "conditioning")
@@ -185,10 +185,7 @@ def adapt(
     def write(ep: EpisodeResult, conditioning: bool) -> None:
         nonlocal env_steps, episode
         env_steps += ep.length
-        row = {"episode": episode, "env_steps": env_steps, "return": ep.ret, "success": int(ep.success), "conditioning": int(conditioning)}
-        if "subtasks" in fields:
-            row["subtasks"] = subtasks_of(ep.info)
-        log.write(row)
+        log.write(episode_row(fields, episode, env_steps, ep.ret, ep.success, ep.info, conditioning=int(conditioning)))
         if meta_cfg.domain == "maze" and ep.high_level_steps:
             trajectories[f"episode_{episode}"] = np.concatenate([ep.obs[:, :2], ep.next_obs[-1:, :2]])
         episode += 1

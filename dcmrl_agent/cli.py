@@ -136,7 +136,7 @@ def _baseline_spirl(args: argparse.Namespace) -> int:
     from dcmrl_agent.sac import KLSAC, Callback, learn
     from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
     from dcmrl_agent.skills import load_skill_model
-    from dcmrl_agent.utils import CSVLog, episode_fields, resolve_device, subtasks_of
+    from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, resolve_device
 
     config = baseline_preset(args.preset, _domain_of(args.env))
     episodes = args.episodes if args.episodes is not None else config.episodes
@@ -163,10 +163,7 @@ def _baseline_spirl(args: argparse.Namespace) -> int:
 
     class _Episodes(Callback):
         def on_episode_end(self, agent: KLSAC, record: Any) -> None:
-            row = {"episode": record.episode, "env_steps": record.env_steps, "return": record.ret, "success": int(record.success)}
-            if "subtasks" in fields:
-                row["subtasks"] = subtasks_of(record.info)
-            log.write(row)
+            log.write(episode_row(fields, record.episode, record.env_steps, record.ret, record.success, record.info))
 
     records = learn(agent, env, episodes, seed=args.seed, callback=_Episodes())
     save_checkpoint(os.path.join(args.out, CHECKPOINT_NAME), agent.training_state())
@@ -183,7 +180,7 @@ def _baseline_sac(args: argparse.Namespace) -> int:
 
     from dcmrl_agent.checkpoint import save_config_json
     from dcmrl_agent.config import baseline_preset, to_dict
-    from dcmrl_agent.utils import CSVLog, episode_fields, resolve_device, subtasks_of
+    from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, resolve_device
 
     config = baseline_preset(args.preset, _domain_of(args.env))
     episodes = args.episodes if args.episodes is not None else config.episodes
@@ -227,10 +224,7 @@ def _baseline_sac(args: argparse.Namespace) -> int:
             if self.locals["dones"][0]:
                 info = self.locals["infos"][0]
                 success = bool(info.get("is_success", info.get("success", False)))
-                row = {"episode": self.done, "env_steps": self.num_timesteps, "return": self.ret, "success": int(success)}
-                if "subtasks" in fields:
-                    row["subtasks"] = subtasks_of(info)
-                log.write(row)
+                log.write(episode_row(fields, self.done, self.num_timesteps, self.ret, success, info))
                 self.done += 1
                 self.ret = 0.0
             return self.done < episodes

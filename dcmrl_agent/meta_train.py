@@ -1160,7 +1160,7 @@ def _restart_codes(
         return
     T, B = batch.obs.shape[:2]
     ctx = mean[:, None, :].expand(T, B, -1)
-    pm, pls = agent.prior(batch.obs)
+    pm, pls = batch.prior[:2] if batch.prior is not None else agent.prior(batch.obs)
     sm, sls = agent.skill_to_code_frame(*agent.policy(batch.obs, ctx, pm, pls), pm, pls)
     counts = torch.zeros(agent.skill_gq.num_codes) if skill_counts is None else skill_counts
     agent.skill_gq.codebook.restart_dead_codes_(counts, sm, sls, generator)

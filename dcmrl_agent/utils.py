@@ -43,6 +43,16 @@ def subtasks_of(info: Mapping[str, Any]) -> int:
     return len(info.get("completed", ()))
 
 
+def episode_row(
+    fields: Sequence[str], episode: int, env_steps: int, ret: float, success: bool, info: Mapping[str, Any], **extra: Any
+) -> dict[str, Any]:
+    """One ``episodes.csv`` row for the columns ``fields`` (:func:`episode_fields`); ``subtasks`` is read from ``info``."""
+    row = {"episode": episode, "env_steps": env_steps, "return": ret, "success": int(success), **extra}
+    if "subtasks" in fields:
+        row["subtasks"] = subtasks_of(info)
+    return row
+
+
 class CSVLog:
     """An append-only CSV file with a fixed header (``progress.csv``, ``episodes.csv``).
 
