@@ -9,6 +9,12 @@ alike; the table shows the median over rounds, both per wall-clock second and pe
 this process (``time.process_time``: with one thread, the time the process actually ran, which is
 steadier than wall time on a shared machine; with several threads it sums their CPU time).
 
+Three estimates of the speed-up over SB3 are printed, because a shared machine's load moves single
+runs by 20-30%: the ratio of the median rates; the median (and the quartiles) of the *paired*
+per-round ratios (each round times the learners back to back, so a round's ratio cancels the load
+of that moment); and the ratio of each learner's best round (noise only ever slows a run down, so
+the fastest round is the least disturbed one, as ``timeit`` argues).
+
 Roofline: the floating-point operations of one gradient step of each learner are counted with
 ``torch.utils.flop_counter.FlopCounterMode`` (matmuls and their backward), and every round also
 times a batched matmul of the hidden-layer shape (2 x batch x hidden x hidden, the twin critics'
@@ -23,7 +29,7 @@ regularises towards N(0, I).
 
 Usage::
 
-    python benchmarks/bench_sac.py --out runs/bench_sac [--steps 300] [--rounds 5] [--threads 2] [--device cpu]
+    python benchmarks/bench_sac.py --out runs/bench_sac [--steps 300] [--rounds 11] [--threads 2] [--device cpu]
 """
 
 from __future__ import annotations
@@ -127,11 +133,19 @@ def _matmul_peak(batch: int, hidden: int, device: str) -> Callable[[int], float]
     return run
 
 
+def _quartiles(values: list[float]) -> tuple[float, float, float]:
+    """``(first quartile, median, third quartile)`` of ``values`` (the median thrice for one value)."""
+    if len(values) < 2:
+        return (values[0],) * 3
+    q1, q2, q3 = statistics.quantiles(values, n=4, method="inclusive")
+    return q1, q2, q3
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="runs/bench_sac", help="directory for bench_sac.json")
     parser.add_argument("--steps", type=int, default=300, help="gradient steps per timed round")
-    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds (median reported)")
+    parser.add_argument("--rounds", type=int, default=11, help="interleaved rounds (medians and paired ratios reported)")
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--obs-dim", type=int, default=4)
@@ -169,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
             cpu_rates[name].append(args.steps / (time.process_time() - c))
         peaks.append(peak_fn(3 * args.steps))
     med = {k: statistics.median(v) for k, v in rates.items()}
+    paired = {k: [a / b for a, b in zip(rates[k], rates["sb3"])] for k in learners if k != "sb3"}
+    paired_summary = {k: _quartiles(v) for k, v in paired.items()}
+    best_ratio = {k: max(rates[k]) / max(rates["sb3"]) for k in learners if k != "sb3"}
     peak = statistics.median(peaks)
     gflops = {k: med[k] * flops[k] / 1e9 for k in learners}
     cpu_med = {k: statistics.median(v) for k, v in cpu_rates.items()}
@@ -181,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_ours_prior_vs_sb3": med["ours+prior"] / med["sb3"],
         "cpu_ratio_ours_vs_sb3": cpu_med["ours"] / cpu_med["sb3"],
         "cpu_ratio_ours_prior_vs_sb3": cpu_med["ours+prior"] / cpu_med["sb3"],
+        "paired_ratios_vs_sb3": paired,
+        "paired_ratio_quartiles_vs_sb3": paired_summary,
+        "best_round_ratio_vs_sb3": best_ratio,
         "flops_per_step": flops,
         "gflop_per_s": gflops,
         "matmul_peak_gflop_per_s": peak,
@@ -208,6 +228,13 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:<12} {med[name]:>10.1f} {min(rates[name]):>10.1f} {max(rates[name]):>10.1f} "
             f"{med[name] / med['sb3']:>7.2f}x {cpu_med[name]:>12.1f} {cpu_med[name] / cpu_med['sb3']:>7.2f}x"
             f" {flops[name] / 1e6:>11.1f} {gflops[name]:>8.1f} {100 * gflops[name] / peak:>6.0f}%"
+        )
+    for name in paired:
+        q1, q2, q3 = paired_summary[name]
+        print(
+            f"{name} vs sb3: ratio of medians {med[name] / med['sb3']:.2f}x, paired per-round ratio median "
+            f"{q2:.2f}x (quartiles {q1:.2f}-{q3:.2f}, {len(paired[name])} rounds), best round vs best round "
+            f"{best_ratio[name]:.2f}x"
         )
     print(
         f"matmul peak (2 x {args.batch} x {max(args.hidden)} x {max(args.hidden)} bmm): {peak:.1f} GFLOP/s; "

@@ -16,6 +16,12 @@
 ``subtasks``, those credited in order) plus ``conditioning`` (1 for the conditioning episodes, 0 for fine-tuning episodes); ``env_steps``
 counts low-level steps from the first conditioning episode on. In the maze, ``trajectories.npz``
 holds each episode's positions at its skill boundaries (key ``episode_<n>``, ``n`` as in the CSV).
+
+Resuming: ``checkpoint.pt`` is written (atomically) once the context is inferred and then every
+``checkpoint_every`` fine-tuning episodes, with everything the run needs to continue exactly (the
+agent, its optimiser and KL coefficient, the replay buffer, both random generators, the context);
+``adapt(..., resume=True)`` (``dcmrl adapt --resume``) continues from it and gives the same
+episodes as an uninterrupted run. A run interrupted during conditioning starts over.
 """
 
 from __future__ import annotations
@@ -30,7 +36,19 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from dcmrl_agent.checkpoint import CHECKPOINT_NAME, atomic_write_bytes, save_checkpoint, save_config_json
+from dcmrl_agent.checkpoint import (
+    CHECKPOINT_NAME,
+    CheckpointError,
+    atomic_write_bytes,
+    load_checkpoint,
+    load_config_json,
+    numpy_rng_state,
+    save_checkpoint,
+    save_config_json,
+    set_numpy_rng_state,
+    set_torch_rng_state,
+    torch_rng_state,
+)
 from dcmrl_agent.collect import EpisodeResult, collect_episodes
 from dcmrl_agent.config import DOMAINS, PRESETS, ConfigError, to_dict
 from dcmrl_agent.meta_train import (
@@ -48,6 +66,8 @@ from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, resolve_devic
 
 STAGE = "adapt"
 EPISODE_FIELDS = (*BASE_EPISODE_FIELDS, "conditioning")
+#: what a resumable adaptation checkpoint holds
+RESUME_KEYS = ("agent", "optimizer", "log_kl_coef", "buffer", "context", "episode", "env_steps", "numpy_rng", "torch_rng", "successes", "trajectories")
 
 
 @dataclass(frozen=True)
@@ -73,6 +93,8 @@ class AdaptConfig:
     gradient_steps: int = 1
     #: also fine-tune the skill GQ-VAE (codebook and decoder) when the meta-trained agent has one
     finetune_skill_codebook: bool = True
+    #: fine-tuning episodes between resumable checkpoints (and one after the last)
+    checkpoint_every: int = 10
 
 
 def _adapt_paper(domain: str) -> AdaptConfig:
@@ -139,20 +161,29 @@ def adapt(
     seed: int = 0,
     device: str | torch.device = "auto",
     progress_bar: bool = True,
+    resume: bool = False,
 ) -> AdaptResult:
     """Condition on, then fine-tune on, task ``task`` of ``env_id``; write ``episodes.csv`` under ``out_dir``.
 
+    Args:
+        resume: continue the run in ``out_dir`` exactly from its checkpoint.
+
     Raises:
-        FileExistsError: ``out_dir`` already holds a run.
-        CheckpointError: ``meta_dir`` is not a (complete) meta-training run.
+        FileExistsError: ``out_dir`` already holds a run and ``resume`` is False.
+        CheckpointError: ``meta_dir`` is not a (complete) meta-training run, or the run to resume was
+            started with other settings.
         ConfigError: ``env_id`` is of another domain than the meta-training run, or unknown.
         ValueError: ``task`` is out of range.
     """
     from dcmrl_agent.wrappers import FixedTask
 
     out_dir, meta_dir = os.fspath(out_dir), os.fspath(meta_dir)
-    if os.path.exists(os.path.join(out_dir, "config.json")):
-        raise FileExistsError(f"{out_dir!r} already holds a run; pick another --out (adaptation does not resume)")
+    if config.checkpoint_every < 1:
+        raise ConfigError(f"checkpoint_every must be >= 1, got {config.checkpoint_every}")
+    ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
+    has_run = os.path.exists(os.path.join(out_dir, "config.json")) or os.path.exists(ckpt_path)
+    if has_run and not resume:
+        raise FileExistsError(f"{out_dir!r} already holds a run; pass --resume to continue it, or pick another --out")
     dev = resolve_device(device)
     agent, skills, record = load_meta_agent(meta_dir, dev)
     meta_cfg = agent.config
@@ -163,29 +194,46 @@ def adapt(
         raise ConfigError(f"the adaptation config is for the {config.domain} domain, but {env_id!r} is a {env_domain} env")
     n_cond = max(config.condition_episodes, 0)
     envs = [FixedTask(make_env(env_id, config.max_episode_steps), task) for _ in range(max(n_cond, 1))]
+    run_record = {
+        "stage": STAGE, "method": record["method"], "meta": os.path.abspath(meta_dir), "env": env_id, "task": task,
+        "seed": seed, "config": to_dict(config),
+    }  # fmt: skip
+    state: Optional[dict[str, Any]] = None
+    if has_run:
+        old = load_config_json(out_dir)
+        if old != run_record:
+            diff = sorted(k for k in set(old) | set(run_record) if old.get(k) != run_record.get(k))
+            raise CheckpointError(f"cannot resume {out_dir!r}: it was started with different {', '.join(diff)}")
+        if os.path.exists(ckpt_path):
+            state = load_checkpoint(ckpt_path, RESUME_KEYS, map_location=dev)
     os.makedirs(out_dir, exist_ok=True)
-    save_config_json(
-        out_dir,
-        {"stage": STAGE, "method": record["method"], "meta": os.path.abspath(meta_dir), "env": env_id, "task": task,
-         "seed": seed, "config": to_dict(config)},
-    )  # fmt: skip
+    save_config_json(out_dir, run_record)
     horizon, bound = skills.config.horizon, meta_cfg.latent_bound
     gen = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
     fields = episode_fields(env_id, ("conditioning",))
-    log = CSVLog(os.path.join(out_dir, "episodes.csv"), fields)
     env_steps = 0
-    episode = 0
+    episode = 0  # episodes written so far (conditioning and fine-tuning)
+    if state is not None:
+        set_numpy_rng_state(rng, state["numpy_rng"])
+        set_torch_rng_state(gen, state["torch_rng"])
+        episode, env_steps = int(state["episode"]), int(state["env_steps"])
+    log = CSVLog(os.path.join(out_dir, "episodes.csv"), fields, truncate_after=episode - 1, key="episode")
 
     def skill_policy(obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return skills.act(obs, z)
 
     trajectories: dict[str, np.ndarray] = {}  # maze: positions at the skill boundaries, for pictures
+    successes: list[bool] = []  # every episode's, conditioning ones first
+    if state is not None:
+        trajectories = {k: v.numpy() for k, v in state["trajectories"].items()}
+        successes = [bool(x) for x in state["successes"].tolist()]
 
     def write(ep: EpisodeResult, conditioning: bool) -> None:
         nonlocal env_steps, episode
         env_steps += ep.length
         log.write(episode_row(fields, episode, env_steps, ep.ret, ep.success, ep.info, conditioning=int(conditioning)))
+        successes.append(bool(ep.success))
         if meta_cfg.domain == "maze" and ep.high_level_steps:
             trajectories[f"episode_{episode}"] = np.concatenate([ep.obs[:, :2], ep.next_obs[-1:, :2]])
         episode += 1
@@ -193,7 +241,7 @@ def adapt(
     # ---- 1. conditioning episodes in prior mode (c ~ N(0, I) each), all in lockstep
     agent.eval()
     cond: list[EpisodeResult] = []
-    if n_cond:
+    if n_cond and state is None:
         prior_ctx = torch.randn((n_cond, meta_cfg.context_dim), generator=gen).to(dev)
         cond = collect_episodes(
             envs[:n_cond], lambda obs, idx: agent.policy_dist(obs, prior_ctx[torch.as_tensor(idx, device=dev)]),
@@ -204,7 +252,9 @@ def adapt(
             write(ep, True)
 
     # ---- 2. task inference from the conditioning transitions
-    if cond and sum(e.high_level_steps for e in cond) > 0:
+    if state is not None:
+        context = state["context"].to(dev)
+    elif cond and sum(e.high_level_steps for e in cond) > 0:
         context = infer_context(agent, cond, meta_cfg.posterior_transitions, gen)
     else:
         context = torch.zeros(meta_cfg.context_dim, device=dev)
@@ -227,24 +277,16 @@ def adapt(
     optimizer = torch.optim.Adam(params, lr=config.lr, betas=(0.9, 0.999), **_fast_adam_kwargs(dev))
     ctx_row = context.detach()[None]
     critic_params, target_params = list(agent.critic.parameters()), list(agent.critic_target.parameters())
+    if state is not None:
+        agent.load_agent_state(state["agent"])
+        optimizer.load_state_dict(state["optimizer"])
+        with torch.no_grad():
+            log_alpha.copy_(state["log_kl_coef"])
+        buffer.load_state_dict(state["buffer"])
 
-    from tqdm.auto import tqdm
-
-    ft: list[EpisodeResult] = []
-    for _ in tqdm(range(config.episodes), disable=not progress_bar, desc=f"adapt task {task}", unit="episode"):
-        agent.eval()
-        (ep,) = collect_episodes(
-            envs[:1], lambda obs, idx: agent.policy_dist(obs, ctx_row.expand(obs.shape[0], -1)), skill_policy,
-            [int(rng.integers(0, 2**31 - 1))], horizon, bound, max_steps=config.max_episode_steps, device=dev,
-        )  # fmt: skip
-        write(ep, False)
-        ft.append(ep)
-        if ep.high_level_steps:
-            buffer.add_batch(ep.obs, ep.skills, ep.rewards, ep.next_obs, ep.terminated)
-        if len(buffer) == 0:
-            continue
+    def update(n_updates: int) -> None:
         agent.train()
-        for _ in range(ep.high_level_steps * config.gradient_steps):
+        for _ in range(n_updates):
             b = buffer.sample(config.batch_size, gen)
             alpha = log_alpha.detach().exp().reshape(1, 1)
             out = actor_critic_losses(
@@ -259,21 +301,52 @@ def adapt(
             optimizer.step()
             with torch.no_grad():
                 torch._foreach_lerp_(target_params, critic_params, meta_cfg.tau)
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            ckpt_path,
+            {
+                "agent": agent.agent_state(), "optimizer": optimizer.state_dict(), "log_kl_coef": log_alpha.detach().cpu(),
+                "buffer": buffer.state_dict(), "context": context.cpu(), "episode": episode, "env_steps": env_steps,
+                "numpy_rng": numpy_rng_state(rng), "torch_rng": torch_rng_state(gen),
+                "successes": torch.tensor(successes, dtype=torch.bool),
+                "trajectories": {k: torch.from_numpy(v) for k, v in trajectories.items()},
+            },
+        )  # fmt: skip
+
+    if state is None:
+        checkpoint()  # conditioning done: a resumed run starts from here
+    n_done = episode - n_cond  # fine-tuning episodes already done
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=config.episodes, initial=n_done, disable=not progress_bar, desc=f"adapt task {task}", unit="episode")
+    for i in range(n_done, config.episodes):
+        agent.eval()
+        (ep,) = collect_episodes(
+            envs[:1], lambda obs, idx: agent.policy_dist(obs, ctx_row.expand(obs.shape[0], -1)), skill_policy,
+            [int(rng.integers(0, 2**31 - 1))], horizon, bound, max_steps=config.max_episode_steps, device=dev,
+        )  # fmt: skip
+        write(ep, False)
+        if ep.high_level_steps:
+            buffer.add_batch(ep.obs, ep.skills, ep.rewards, ep.next_obs, ep.terminated)
+        if len(buffer) > 0:
+            update(ep.high_level_steps * config.gradient_steps)
+        if (i + 1) % config.checkpoint_every == 0 or i + 1 == config.episodes:
+            checkpoint()
+        bar.update(1)
+    bar.close()
     for env in envs:
         env.close()
     if trajectories:
         buf = io.BytesIO()
         np.savez_compressed(buf, **trajectories)
         atomic_write_bytes(os.path.join(out_dir, "trajectories.npz"), buf.getvalue())
-    save_checkpoint(
-        os.path.join(out_dir, CHECKPOINT_NAME),
-        {"agent": agent.agent_state(), "context": context.cpu(), "log_kl_coef": log_alpha.detach().cpu()},
-    )
     return AdaptResult(
         out_dir=out_dir,
         context=[float(x) for x in context.tolist()],
-        condition_success=float(np.mean([e.success for e in cond])) if cond else float("nan"),
-        finetune_success=float(np.mean([e.success for e in ft])) if ft else float("nan"),
+        condition_success=float(np.mean(successes[:n_cond])) if n_cond else float("nan"),
+        finetune_success=float(np.mean(successes[n_cond:])) if config.episodes else float("nan"),
         episodes=episode,
     )
 

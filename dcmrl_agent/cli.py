@@ -8,7 +8,7 @@ Subcommands::
     dcmrl evaluate skills --skills DIR --env ID --episodes N --seed S --out DIR [--steps T]
     dcmrl meta-train --env ID --skills DIR --preset P --seed S --out DIR [--resume] [switches]  (see meta_cli)
     dcmrl baseline simpl --env ID --skills DIR --preset P --seed S --out DIR [--resume]
-    dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR
+    dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR [--resume]
 
 Every subcommand writes ``config.json`` under ``--out`` and refuses to touch an existing run
 unless ``--resume`` is given (``baseline spirl`` and ``baseline sac`` cannot resume: they refuse ``--resume``).

@@ -11,7 +11,7 @@ that ``dcmrl --help`` stays fast; the work is done by :mod:`dcmrl_agent.meta_tra
                      [--context-codes K] [--skill-codes K]
     dcmrl baseline simpl --env ID --skills DIR --preset P --seed S --out DIR [--resume] [--epochs N]
     dcmrl adapt --meta DIR --env DCMRLMaze-target-v0 --task K --condition-episodes 20 --episodes N
-                --seed S --out DIR [--preset P]
+                --seed S --out DIR [--preset P] [--resume]
 """
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ def add_subcommands(sub: Any, baseline_sub: Any, add_common: Callable[[argparse.
     a.add_argument("--task", type=int, required=True, help="task index within the env's family")
     a.add_argument("--condition-episodes", type=int, default=None, help="conditioning episodes (default: the preset's, 20)")
     a.add_argument("--episodes", type=int, default=None, help="fine-tuning episodes after conditioning (default: the preset's)")
+    a.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
     add_common(a)
     a.set_defaults(preset=None)
     for action in a._actions:
@@ -110,7 +111,10 @@ def _adapt(args: argparse.Namespace) -> int:
 
     preset = args.preset or load_config_json(args.meta).get("preset") or "quick"
     config = adapt_config_from(preset, domain_of_env(args.env), args.condition_episodes, args.episodes)
-    result = adapt(config, args.meta, args.env, args.task, args.out, seed=args.seed, device=args.device, progress_bar=not args.no_progress)
+    result = adapt(
+        config, args.meta, args.env, args.task, args.out, seed=args.seed, device=args.device,
+        progress_bar=not args.no_progress, resume=args.resume,
+    )  # fmt: skip
     print(
         f"adapt: task {args.task}, {result.episodes} episodes ({config.condition_episodes} conditioning); success "
         f"{result.condition_success:.2f} while conditioning, {result.finetune_success:.2f} while fine-tuning; "

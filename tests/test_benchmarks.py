@@ -235,3 +235,18 @@ def test_report_errors(tmp_path, capsys):
     assert report_main([str(tmp_path / "missing")]) == 2
     assert report_main([str(tmp_path)]) == 2
     assert "no finished trial" in capsys.readouterr().err
+
+
+def test_an_interrupted_adaptation_trial_resumes_and_a_baseline_trial_starts_over(tmp_path, monkeypatch):
+    seen = {}
+    monkeypatch.setattr(stages_mod, "_call", lambda main, argv, what: seen.setdefault(what, argv))
+    for method in ("dcmrl", "spirl"):
+        stage = tmp_path / method
+        (stage / RUN).mkdir(parents=True)  # what an interrupted attempt leaves
+        (stage / RUN / "episodes.csv").write_text("episode\n0\n")
+        config = {"kind": "trial", "method": method, "env": "DCMRLMaze-target-v0", "task": 0, "episodes": 4,
+                  "condition_episodes": 2, "preset": "smoke", "args": []}  # fmt: skip
+        stages_mod.run_stage(config, str(stage), {"meta": str(tmp_path / "m"), "skills": str(tmp_path / "s")})
+    assert seen["dcmrl trial"][0] == "adapt" and "--resume" in seen["dcmrl trial"]
+    assert (tmp_path / "dcmrl" / RUN / "episodes.csv").exists()  # kept for the resumed run
+    assert "--resume" not in seen["spirl trial"] and not (tmp_path / "spirl" / RUN).exists()

@@ -78,3 +78,44 @@ def test_adaptation_errors(meta_run, tmp_path, capsys):
 def test_adapt_presets():
     assert adapt_preset("paper").condition_episodes == 20 and adapt_preset("paper").target_kl == 0.1
     assert adapt_preset("paper", "kitchen").target_kl == 2.0
+
+
+def test_interrupted_adaptation_resumes_to_the_same_episodes(meta_run, tmp_path, monkeypatch):
+    """Kill the run after a checkpoint; --resume redoes the lost episodes exactly as an unbroken run."""
+    import dcmrl_agent.adapt as adapt_mod
+    from dcmrl_agent.checkpoint import load_checkpoint
+
+    common = ("--condition-episodes", "2", "--episodes", "5")
+    monkeypatch.setattr(adapt_mod.AdaptConfig, "checkpoint_every", 2)  # checkpoints after fine-tuning episodes 2 and 4
+    full = tmp_path / "full"
+    assert adapt(meta_run, full, *common) == 0
+
+    real, calls = adapt_mod.collect_episodes, []
+
+    def dying(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 5:  # conditioning, then fine-tuning episodes 1-3 done; dies in the 4th
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    broken = tmp_path / "broken"
+    monkeypatch.setattr(adapt_mod, "collect_episodes", dying)
+    with pytest.raises(KeyboardInterrupt):
+        adapt(meta_run, broken, *common)
+    assert len(read_csv(broken / "episodes.csv")) == 5  # 2 conditioning + 3 fine-tuning rows written
+    monkeypatch.setattr(adapt_mod, "collect_episodes", real)
+    assert adapt(meta_run, broken, *common) == 2  # an existing run needs --resume
+    assert adapt(meta_run, broken, *common, "--resume") == 0
+
+    assert read_csv(broken / "episodes.csv") == read_csv(full / "episodes.csv")  # row 4 redone, not duplicated
+    a, b = (load_checkpoint(d / CHECKPOINT_NAME, ["agent"]) for d in (full, broken))
+    assert a["episode"] == b["episode"] == 7
+    for key in a["agent"]:
+        assert torch.equal(a["agent"][key], b["agent"][key]), key
+    assert torch.equal(a["log_kl_coef"], b["log_kl_coef"])
+    assert sorted(np.load(broken / "trajectories.npz").files) == sorted(np.load(full / "trajectories.npz").files)
+
+    # a finished run resumes to itself; other settings are refused
+    assert adapt(meta_run, broken, *common, "--resume") == 0
+    assert read_csv(broken / "episodes.csv") == read_csv(full / "episodes.csv")
+    assert adapt(meta_run, broken, "--condition-episodes", "2", "--episodes", "6", "--resume") == 2
