@@ -5,7 +5,7 @@ Subcommands::
     dcmrl pretrain-skills --dataset ID --preset P --seed S --out DIR [--device auto|cpu|cuda] [--resume]
     dcmrl baseline spirl --env ID --task K --skills DIR --episodes N --seed S --out DIR [--preset P]
     dcmrl baseline sac   --env ID --task K --episodes N --seed S --out DIR [--preset P]
-    dcmrl evaluate skills --skills DIR --env ID --episodes N --seed S --out DIR [--steps T]
+    dcmrl evaluate skills --skills DIR [--env ID] --episodes N --seed S --out DIR [--steps T]   (maze coverage / kitchen subtasks)
     dcmrl meta-train --env ID --skills DIR --preset P --seed S --out DIR [--resume] [switches]  (see meta_cli)
     dcmrl baseline simpl --env ID --skills DIR --preset P --seed S --out DIR [--resume]
     dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR [--resume]
@@ -71,20 +71,25 @@ def build_parser() -> argparse.ArgumentParser:
     esub = e.add_subparsers(dest="evaluate", required=True)
     k = esub.add_parser(
         "skills",
-        help="maze coverage of skills sampled from the learned prior vs uniform random actions (PNG + JSON)",
+        help="skills sampled from the learned prior vs uniform random actions: maze coverage, kitchen subtasks (PNG + JSON)",
         description="Roll out N episodes driven by skills z ~ p(z|s) through the skill env and N episodes of uniform "
-        "random actions from the same starts (goal termination off, a fixed number of low-level steps each); "
-        "write coverage.json (visited-cell coverage of the free cells, overall and per episode) and coverage.png "
-        "(trajectories and visit maps side by side) under --out.",
+        "random actions from the same starts (a fixed number of low-level steps each). Maze skills: goal termination "
+        "off; write coverage.json (visited-cell coverage of the free cells, overall and per episode) and coverage.png "
+        "(trajectories and visit maps side by side). Kitchen skills: write subtasks.json (per subtask, the fraction of "
+        "episodes that completed it in any order; subtasks per episode) and subtasks.png (bars of both sets). "
+        "Everything goes under --out.",
     )
-    k.add_argument("--skills", required=True, help="a pretrain-skills run directory (maze domain)")
-    k.add_argument("--env", default="DCMRLMaze-train-v0", help="maze env id (default DCMRLMaze-train-v0)")
+    k.add_argument("--skills", required=True, help="a pretrain-skills run directory (maze or kitchen domain)")
+    k.add_argument(
+        "--env", default=None,
+        help="env id of the skills' domain (default DCMRLMaze-train-v0 for maze skills, DCMRLKitchen-train-v0 for kitchen skills)",
+    )  # fmt: skip
     k.add_argument("--episodes", type=int, default=20, help="episodes per set (default 20)")
-    k.add_argument("--steps", type=int, default=0, help="low-level steps per episode (0 = the env's time limit, 2000)")
+    k.add_argument("--steps", type=int, default=0, help="low-level steps per episode (0 = the env's time limit: maze 2000, kitchen 280)")
     k.add_argument("--latent-bound", type=float, default=4.0, help="clip of the skill latent in the skill env (default 4)")
     k.add_argument("--seed", type=int, default=0, help="seed of the starts, latents and random actions (default 0)")
-    k.add_argument("--out", required=True, help="output directory for coverage.json and coverage.png")
-    k.add_argument("--overwrite", action="store_true", help="replace existing coverage.json / coverage.png in --out")
+    k.add_argument("--out", required=True, help="output directory (coverage.json + coverage.png, or subtasks.json + subtasks.png)")
+    k.add_argument("--overwrite", action="store_true", help="replace existing results in --out")
     k.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu: one observation at a time)")
     k.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = torch's default)")
     return parser
@@ -239,10 +244,15 @@ def _baseline_sac(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------- evaluate
 def _evaluate_skills(args: argparse.Namespace) -> int:
+    from dcmrl_agent.checkpoint import load_config_json
     from dcmrl_agent.evaluate import evaluate_skills
+    from dcmrl_agent.skills import STAGE as SKILL_STAGE
 
+    record = load_config_json(args.skills)
+    if record.get("stage") == SKILL_STAGE and record.get("config", {}).get("domain") == "kitchen":
+        return _evaluate_kitchen_skills(args)
     result = evaluate_skills(
-        args.skills, args.env, args.out, episodes=args.episodes, seed=args.seed, steps=args.steps,
+        args.skills, args.env or "DCMRLMaze-train-v0", args.out, episodes=args.episodes, seed=args.seed, steps=args.steps,
         latent_bound=args.latent_bound, device=args.device, overwrite=args.overwrite,
     )  # fmt: skip
     p, r = result.prior_skills, result.random
@@ -250,6 +260,22 @@ def _evaluate_skills(args: argparse.Namespace) -> int:
         f"evaluate skills: {args.episodes} episodes x {p.steps} steps; coverage of the free cells: "
         f"prior skills {p.coverage:.3f} (per episode {p.per_episode_mean:.3f}), "
         f"random actions {r.coverage:.3f} (per episode {r.per_episode_mean:.3f}); wrote {result.json_path}, {result.png_path}"
+    )
+    return 0
+
+
+def _evaluate_kitchen_skills(args: argparse.Namespace) -> int:
+    from dcmrl_agent.evaluate_kitchen import evaluate_kitchen_skills
+
+    result = evaluate_kitchen_skills(
+        args.skills, args.env or "DCMRLKitchen-train-v0", args.out, episodes=args.episodes, seed=args.seed,
+        steps=args.steps, latent_bound=args.latent_bound, device=args.device, overwrite=args.overwrite,
+    )  # fmt: skip
+    p, r = result.prior_skills, result.random
+    print(
+        f"evaluate skills: {args.episodes} episodes x {p.steps} steps; subtasks completed per episode (any order): "
+        f"prior skills {p.mean_completed:.2f} ({p.any_rate:.0%} with any), random actions {r.mean_completed:.2f} "
+        f"({r.any_rate:.0%} with any); wrote {result.json_path}, {result.png_path}"
     )
     return 0
 

@@ -144,6 +144,13 @@ def default_steps(env_id: str) -> int:
     return int(spec.max_episode_steps) if spec.max_episode_steps else 2000
 
 
+def run_label(run_dir: str | os.PathLike[str]) -> str:
+    """A short name of a run folder for plot titles (its parent's name for a benchmark stage's ``run``)."""
+    path = os.path.abspath(os.fspath(run_dir))
+    name = os.path.basename(path)
+    return os.path.basename(os.path.dirname(path)) if name == "run" else name
+
+
 def episode_seeds(seed: int, episodes: int) -> list[int]:
     """The reset seed of each episode (shared by both sets, so they start from the same states)."""
     return [int(s) for s in np.random.SeedSequence([seed, 0xC0FE]).generate_state(episodes)]
@@ -329,7 +336,7 @@ def evaluate_skills(
             "prior skills": (prior_paths, prior_counts, prior_stats),
             "random actions": (random_paths, random_counts, random_stats),
         },
-        f"{env_id}: skills {os.path.basename(os.path.abspath(skills_dir))}, seed {seed}",
+        f"{env_id}: skills {run_label(skills_dir)}, seed {seed}",
         png_path,
     )
     result = {

@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pytest
 
+from dcmrl_agent.checkpoint import CheckpointError
 from dcmrl_agent.cli import main
 from dcmrl_agent.evaluate import coverage_stats, episode_seeds, rollout_random, visit_counts
 
@@ -65,8 +66,12 @@ def test_evaluate_skills_command(tiny_dataset, tmp_path, capsys):
     config = json.loads((skills / "config.json").read_text())
     config["config"]["domain"] = "kitchen"
     (skills / "config.json").write_text(json.dumps(config))
-    assert main([*args[:-1], str(tmp_path / "cov2")]) == 2
-    assert "maze skills" in capsys.readouterr().err and not (tmp_path / "cov2").exists()
+    assert main([*args[:-1], str(tmp_path / "cov2")]) == 2  # "kitchen skills" are evaluated in a kitchen env only
+    assert "not a dcmrl kitchen env" in capsys.readouterr().err and not (tmp_path / "cov2").exists()
+    from dcmrl_agent.evaluate import evaluate_skills
+
+    with pytest.raises(CheckpointError, match="maze skills"):
+        evaluate_skills(skills, "DCMRLMaze-train-v0", tmp_path / "cov3", episodes=1, steps=10)
 
 
 def test_evaluate_needs_a_skill_run(tmp_path, capsys):
@@ -85,3 +90,59 @@ def test_baselines_refuse_to_resume(tmp_path, capsys):
             ["baseline", "sac", "--env", "DCMRLMaze-target-v0", "--task", "0", "--out", str(tmp_path / "s"), "--resume"]
         )
     assert not (tmp_path / "s").exists()
+
+
+# ------------------------------------------------------------------------------------------ kitchen
+def test_subtask_stats_count_each_subtask_once_per_episode():
+    from dcmrl_agent.evaluate_kitchen import subtask_stats
+
+    names = ("microwave", "kettle", "light switch")
+    stats = subtask_stats([["kettle", "microwave"], [], ["kettle"]], names, steps=280)
+    assert stats.per_subtask == pytest.approx({"microwave": 1 / 3, "kettle": 2 / 3, "light switch": 0.0})
+    assert stats.mean_completed == pytest.approx(1.0) and stats.any_rate == pytest.approx(2 / 3)
+    assert stats.per_episode[0] == ["kettle", "microwave"] and stats.steps == 280
+    with pytest.raises(ValueError, match="unknown subtasks"):
+        subtask_stats([["dishwasher"]], names, steps=1)
+
+
+@pytest.fixture
+def kitchen_skills(tmp_path):
+    import torch
+
+    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
+    from dcmrl_agent.config import skill_preset, to_dict
+    from dcmrl_agent.nets import init_params_
+    from dcmrl_agent.skills import STAGE, SkillModel
+
+    out = tmp_path / "kitchen-skills"
+    out.mkdir()
+    cfg = skill_preset("smoke", "kitchen")
+    save_config_json(out, {"stage": STAGE, "dataset_id": "none", "seed": 0, "config": to_dict(cfg)})
+    save_checkpoint(out / CHECKPOINT_NAME, {"model": init_params_(SkillModel(cfg), torch.Generator().manual_seed(0)).state_dict()})
+    return out
+
+
+def test_evaluate_kitchen_skills_command(kitchen_skills, tmp_path, capsys):
+    from dcmrl_envs.tasks import KITCHEN_SUBTASKS
+
+    out = tmp_path / "sub"
+    args = ["evaluate", "skills", "--skills", str(kitchen_skills), "--episodes", "2", "--steps", "20", "--seed", "1",
+            "--out", str(out)]  # fmt: skip
+    assert main(args) == 0  # the kitchen env is the default for kitchen skills
+    assert "subtasks completed per episode" in capsys.readouterr().out
+    result = json.loads((out / "subtasks.json").read_text())
+    assert (out / "subtasks.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert result["env"] == "DCMRLKitchen-train-v0" and result["steps"] == 20 and result["episodes"] == 2
+    for key in ("prior_skills", "random"):
+        stats = result[key]
+        assert list(stats["per_subtask"]) == list(KITCHEN_SUBTASKS) and len(stats["per_episode"]) == 2
+        assert all(0.0 <= v <= 1.0 for v in stats["per_subtask"].values())
+        assert stats["mean_completed"] == pytest.approx(sum(stats["per_subtask"].values()))
+
+    assert main(args) == 2  # nothing overwritten without --overwrite; the same numbers with it
+    assert "--overwrite" in capsys.readouterr().err
+    assert main([*args, "--overwrite"]) == 0
+    assert json.loads((out / "subtasks.json").read_text()) == result
+
+    assert main([*args[:-1], str(tmp_path / "maze"), "--env", "DCMRLMaze-train-v0"]) == 2
+    assert "not a dcmrl kitchen env" in capsys.readouterr().err and not (tmp_path / "maze").exists()
