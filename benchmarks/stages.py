@@ -8,6 +8,8 @@ A suite expands into a graph of stages, each run once and shared by everything d
 Each stage's folder is named by a hash of its configuration (and of its inputs' hashes), so a
 rerun finds finished stages by their ``DONE`` file and skips them, a stage whose configuration
 changed gets a new folder, and a crashed or killed stage (no ``DONE``) is run again on its own.
+The configuration includes the resolved preset of the stage's command (``settings``), so editing a
+preset's values reruns what it affects instead of reusing outputs made with the old values.
 :func:`run_stage` is a plain module-level function of JSON-like arguments, so the same call runs
 in-process, in a process pool or as a Ray task.
 """
@@ -51,6 +53,27 @@ def _key(config: dict[str, Any]) -> str:
     return hashlib.sha1(json.dumps(config, sort_keys=True).encode()).hexdigest()[:10]
 
 
+def preset_settings(kind: str, method: str, preset: str, domain: str) -> dict[str, Any]:
+    """The resolved preset a stage's command runs with.
+
+    Part of the stage's config, hence of its key: a stage made with other preset values (a preset
+    edited since) is never reused under the same name; it gets a new folder and runs again.
+    """
+    from dcmrl_agent.config import baseline_preset, skill_preset, to_dict
+
+    if kind == "skills":
+        return to_dict(skill_preset(preset, domain))
+    if kind == "meta":
+        from dcmrl_agent.meta_train import meta_preset
+
+        return to_dict(meta_preset(preset, domain))
+    if method in META_METHODS:  # a meta method's trial: adaptation
+        from dcmrl_agent.adapt import adapt_preset
+
+        return to_dict(adapt_preset(preset, domain))
+    return to_dict(baseline_preset(preset, domain))
+
+
 def plan(suite: Suite) -> list[Stage]:
     """The stages of ``suite`` in dependency order (each stage after its inputs)."""
     stages: list[Stage] = []
@@ -69,7 +92,8 @@ def plan(suite: Suite) -> list[Stage]:
         dataset = add("dataset", suite.domain, {"domain": suite.domain, "options": suite.dataset})
         skills = add(
             "skills", f"{suite.domain}-{suite.preset}",
-            {"domain": suite.domain, "preset": suite.preset, "seed": suite.skills_seed},
+            {"domain": suite.domain, "preset": suite.preset, "seed": suite.skills_seed,
+             "settings": preset_settings("skills", "", suite.preset, suite.domain)},
             (dataset,),
         )
     metas: dict[tuple[str, int], Stage] = {}
@@ -80,7 +104,8 @@ def plan(suite: Suite) -> list[Stage]:
             metas[method.name, seed] = add(
                 "meta", f"{method.name}-seed{seed}",
                 {"method": method.method, "args": list(method.args), "env": suite.meta_env(method),
-                 "preset": suite.preset, "seed": seed},
+                 "preset": suite.preset, "seed": seed,
+                 "settings": preset_settings("meta", method.method, suite.preset, suite.domain)},
                 (skills,),  # type: ignore[arg-type]
             )
     for method in suite.methods:
@@ -91,6 +116,7 @@ def plan(suite: Suite) -> list[Stage]:
                         "method": method.method, "name": method.name, "args": list(method.args),
                         "env": target.env, "task": task, "seed": seed, "preset": suite.preset,
                         "episodes": suite.episodes, "domain": suite.domain,
+                        "settings": preset_settings("trial", method.method, suite.preset, suite.domain),
                     }
                     if method.method in META_METHODS:
                         config["condition_episodes"] = suite.condition_episodes

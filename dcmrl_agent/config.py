@@ -144,8 +144,11 @@ def _skill_paper(domain: str) -> SkillConfig:
 
 
 def _skill_quick(domain: str) -> SkillConfig:
+    # kitchen: 80 epochs (16k steps): measured, prior-driven skills complete 0.60 subtasks per 280-step
+    # episode against 0.23 after 20 epochs (40 episodes each); the maze's 20 already cover the maze
     return dataclasses.replace(
-        _skill_paper(domain), epochs=20.0, steps_per_epoch=200, eval_every=200, val_chunks=1024, checkpoint_every=1000
+        _skill_paper(domain), epochs=20.0 if domain == "maze" else 80.0, steps_per_epoch=200, eval_every=200,
+        val_chunks=1024, checkpoint_every=1000,
     )
 
 

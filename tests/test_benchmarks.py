@@ -250,3 +250,19 @@ def test_an_interrupted_adaptation_trial_resumes_and_a_baseline_trial_starts_ove
     assert seen["dcmrl trial"][0] == "adapt" and "--resume" in seen["dcmrl trial"]
     assert (tmp_path / "dcmrl" / RUN / "episodes.csv").exists()  # kept for the resumed run
     assert "--resume" not in seen["spirl trial"] and not (tmp_path / "spirl" / RUN).exists()
+
+
+def test_editing_a_preset_reruns_what_it_affects(monkeypatch):
+    import dataclasses
+
+    import dcmrl_agent.config as config_mod
+
+    suite = parse_suite(SMALL)
+    before = {s.dir for s in plan(suite)}
+    original = config_mod.skill_preset
+    monkeypatch.setattr(config_mod, "skill_preset", lambda name, domain="maze": dataclasses.replace(original(name, domain), epochs=99.0))
+    after = plan(suite)
+    assert next(s for s in after if s.kind == "skills").config["settings"]["epochs"] == 99.0
+    changed = {s.kind for s in after if s.dir not in before}
+    assert changed == {"skills", "trial"}  # the dataset is reused; the skills and the spirl trials are new
+    assert all(s.dir in before for s in after if s.kind == "trial" and s.config["method"] == "sac")
