@@ -27,7 +27,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from benchmarks.stages import DONE, RUN, STAGE
+from benchmarks.stages import DONE, PLAN, RUN, STAGE
 from benchmarks.stats import bootstrap_ci, iqm, smooth, value_at
 
 CHECKPOINTS = (20, 50, 100, 200, 500)
@@ -54,11 +54,39 @@ PAPER_LEVELS: dict[str, list[tuple[str, int, int, float]]] = {
 }
 
 
+def planned_stages(out: Path) -> Optional[set[str]]:
+    """The stage folders (relative to ``out``) of the suite's latest plan, or ``None`` without a ``plan.json``.
+
+    A folder left from an earlier plan (the suite or a preset edited since) is not part of the
+    current results and must not be mixed into them.
+    """
+    path = out / PLAN
+    if not path.is_file():
+        return None
+    return set(json.loads(path.read_text())["stages"])
+
+
+def _current(out: Path, pattern: str) -> list[Path]:
+    """The stage folders under ``out`` matching ``pattern`` (``.../stage.json``) that the latest plan lists."""
+    planned = planned_stages(out)
+    folders = [f.parent for f in sorted(out.glob(pattern))]
+    return [f for f in folders if planned is None or f.relative_to(out).as_posix() in planned]
+
+
+def stale_stages(out: Path) -> list[str]:
+    """Stage folders under ``out`` that the latest plan no longer lists (ignored by the report)."""
+    planned = planned_stages(out)
+    if planned is None:
+        return []
+    found = sorted(f.parent.relative_to(out).as_posix() for f in out.glob("**/" + STAGE))
+    return [d for d in found if d not in planned]
+
+
 def load_runs(out: Path) -> list[dict[str, Any]]:
-    """Every finished trial: its stage config plus its per-episode arrays."""
+    """Every finished trial of the latest plan: its stage config plus its per-episode arrays."""
     runs = []
-    for stage_file in sorted(out.glob("trial/**/" + STAGE)):
-        folder = stage_file.parent
+    for folder in _current(out, "trial/**/" + STAGE):
+        stage_file = folder / STAGE
         csv_path = folder / RUN / "episodes.csv"
         if not (folder / DONE).exists() or not csv_path.exists():
             continue
@@ -238,7 +266,7 @@ def plot_meta_training(out: Path, window: int) -> Optional[Path]:
 
     curves = []
     kitchen = False
-    for stage_file in sorted(out.glob("meta/*/" + STAGE)):
+    for stage_file in [f / STAGE for f in _current(out, "meta/*/" + STAGE)]:
         progress = stage_file.parent / RUN / "progress.csv"
         if not progress.exists():
             continue
@@ -288,6 +316,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if not runs:
         print(f"benchmarks.report: error: no finished trial with an episodes.csv under {out}", file=sys.stderr)
         return 2
+    stale = stale_stages(out)
+    if stale:
+        print(f"ignoring {len(stale)} stage folder(s) of an earlier plan (the suite or a preset changed since): " + ", ".join(stale))
     domain = runs[0]["domain"]
     write_tidy(runs, out / "results_tidy.csv")
     table = markdown_table(summarise(runs, args.window, args.seed), domain, args.window)

@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Optional
 
-from benchmarks.stages import DONE, FAILED, STAGE, Stage, plan, run_stage, write_json_atomic
+from benchmarks.stages import DONE, FAILED, PLAN, STAGE, Stage, plan, run_stage, write_json_atomic
 from benchmarks.suite import SuiteError, load_suite
 
 REPO = Path(__file__).resolve().parent.parent
@@ -216,6 +216,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 0
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "suite.json", suite.as_dict())
+    write_json_atomic(out / PLAN, {"stages": [s.dir for s in stages]})  # the report reads only these
     threads = max(1, int(args.cpus_per_trial))
     if args.backend == "ray":
         executor: Any = RayExecutor(args.address, args.cpus_per_trial, args.gpus_per_trial, args.workers)

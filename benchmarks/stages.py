@@ -31,6 +31,7 @@ DATASET_IDS = {"maze": "dcmrl/maze-planner-v0", "kitchen": "dcmrl/kitchen-script
 DONE = "DONE.json"
 FAILED = "FAILED.txt"
 STAGE = "stage.json"
+PLAN = "plan.json"  # the runner's list of the suite's current stage folders (what the report reads)
 RUN = "run"  # the folder handed to the command as --out
 
 

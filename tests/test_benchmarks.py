@@ -128,6 +128,7 @@ def test_run_resume_skips_finished_and_reruns_a_broken_trial(tmp_path, monkeypat
     assert runner.main([suite, "--out", str(out), "--no-progress"]) == 1
     summary = json.loads((out / "run_summary.json").read_text())
     assert summary["ran"] == 5 and list(summary["failed"]) == [s for s in summary["failed"] if "spirl" in s and broken in s]
+    assert set(json.loads((out / "plan.json").read_text())["stages"]) == {s.dir for s in plan(load_suite(suite))}
     failed_dirs = [p.parent for p in out.glob("trial/**/" + FAILED)]
     assert len(failed_dirs) == 1 and "deliberately broken" in (failed_dirs[0] / FAILED).read_text()
 
@@ -266,3 +267,20 @@ def test_editing_a_preset_reruns_what_it_affects(monkeypatch):
     changed = {s.kind for s in after if s.dir not in before}
     assert changed == {"skills", "trial"}  # the dataset is reused; the skills and the spirl trials are new
     assert all(s.dir in before for s in after if s.kind == "trial" and s.config["method"] == "sac")
+
+
+def test_report_reads_only_the_latest_plan(tmp_path):
+    from benchmarks.report import stale_stages
+    from benchmarks.stages import PLAN
+
+    out = tmp_path / "out"
+    for name in ("a-1", "a-2"):
+        folder = out / "trial" / "sac" / name
+        (folder / RUN).mkdir(parents=True)
+        (folder / STAGE).write_text(json.dumps({"kind": "trial", "method": "sac", "env": "DCMRLMaze-target-v0", "task": 0, "seed": 0}))
+        (folder / DONE).write_text("{}")
+        (folder / RUN / "episodes.csv").write_text("episode,env_steps,return,success\n0,10,0.0,0\n1,20,1.0,1\n")
+    assert len(load_runs(out)) == 2 and stale_stages(out) == []  # no plan.json: an older output folder, all read
+    (out / PLAN).write_text(json.dumps({"stages": ["trial/sac/a-2"]}))
+    runs = load_runs(out)
+    assert [r["folder"].name for r in runs] == ["a-2"] and stale_stages(out) == ["trial/sac/a-1"]
