@@ -3,7 +3,7 @@
 Subcommands::
 
     dcmrl pretrain-skills --dataset ID --preset P --seed S --out DIR [--device auto|cpu|cuda] [--resume]
-    dcmrl baseline spirl --env ID --task K --skills DIR --episodes N --seed S --out DIR [--preset P]
+    dcmrl baseline spirl --env ID --task K --skills DIR --episodes N --seed S --out DIR [--preset P] [--resume]
     dcmrl baseline sac   --env ID --task K --episodes N --seed S --out DIR [--preset P]
     dcmrl evaluate skills --skills DIR [--env ID] --episodes N --seed S --out DIR [--steps T]   (maze coverage / kitchen subtasks)
     dcmrl meta-train --env ID --skills DIR --preset P --seed S --out DIR [--resume] [switches]  (see meta_cli)
@@ -11,7 +11,7 @@ Subcommands::
     dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR [--resume]
 
 Every subcommand writes ``config.json`` under ``--out`` and refuses to touch an existing run
-unless ``--resume`` is given (``baseline spirl`` and ``baseline sac`` cannot resume: they refuse ``--resume``).
+unless ``--resume`` is given (``baseline sac`` cannot resume: it refuses ``--resume``).
 Baselines write ``episodes.csv`` (``episode, env_steps, return,
 success``, and ``subtasks`` in the kitchen: one row per training episode).
 """
@@ -53,15 +53,17 @@ def build_parser() -> argparse.ArgumentParser:
     bsub = b.add_subparsers(dest="baseline", required=True)
     s = bsub.add_parser("spirl", help="SPiRL: KL-SAC from scratch on the high level, regularised to the pre-trained skill prior")
     s.add_argument("--skills", required=True, help="a pretrain-skills run directory")
+    s.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
+    s.add_argument("--checkpoint-every", type=int, default=10, help="episodes between resumable checkpoints (default 10)")
     a = bsub.add_parser("sac", help="SB3 SAC on raw actions with the same episode budget")
+    a.add_argument(
+        "--resume", action="store_true",
+        help="not supported: this baseline keeps no resumable state and always starts fresh; --resume is refused with an error",
+    )  # fmt: skip
     for q in (s, a):
         q.add_argument("--env", required=True, help="env id, e.g. DCMRLMaze-target-v0")
         q.add_argument("--task", type=int, required=True, help="task index within the env's family")
         q.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
-        q.add_argument(
-            "--resume", action="store_true",
-            help="not supported: this baseline keeps no resumable state and always starts fresh; --resume is refused with an error",
-        )  # fmt: skip
         _add_common(q)
     from dcmrl_agent import meta_cli
 
@@ -115,10 +117,11 @@ def _pretrain(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------ baselines
 def _prepare_out(out: str, resume: bool) -> None:
+    """For ``baseline sac``, which keeps no resumable state: a fresh ``out`` or a clear error."""
     if resume:
         where = f" ({out!r} already holds a run)" if os.path.exists(os.path.join(out, "config.json")) else ""
         raise SystemExit(
-            f"error: baseline spirl / sac cannot resume (no resumable state is kept); run again without --resume into a fresh --out{where}"
+            f"error: baseline sac cannot resume (no resumable state is kept); run again without --resume into a fresh --out{where}"
         )
     if os.path.exists(os.path.join(out, "config.json")):
         raise SystemExit(f"error: {out!r} already holds a run; pick another --out")
@@ -136,46 +139,64 @@ def _make_task_env(env_id: str, task: int, max_episode_steps: int) -> Any:
 
 
 def _baseline_spirl(args: argparse.Namespace) -> int:
-    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
+    from dcmrl_agent.checkpoint import (
+        CHECKPOINT_NAME,
+        CheckpointError,
+        load_checkpoint,
+        load_config_json,
+        save_checkpoint,
+        save_config_json,
+    )
     from dcmrl_agent.config import baseline_preset, to_dict
-    from dcmrl_agent.sac import KLSAC, Callback, learn
+    from dcmrl_agent.sac import KLSAC, LEARN_STATE_KEYS, Callback, learn
     from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
     from dcmrl_agent.skills import load_skill_model
-    from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, resolve_device
+    from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, read_csv, resolve_device
 
     config = baseline_preset(args.preset, _domain_of(args.env))
     episodes = args.episodes if args.episodes is not None else config.episodes
+    if args.checkpoint_every < 1:
+        raise SystemExit(f"error: --checkpoint-every must be >= 1, got {args.checkpoint_every}")
     device = resolve_device(args.device)
-    _prepare_out(args.out, args.resume)
+    ckpt_path = os.path.join(args.out, CHECKPOINT_NAME)
+    has_run = os.path.exists(os.path.join(args.out, "config.json")) or os.path.exists(ckpt_path)
+    if has_run and not args.resume:
+        raise SystemExit(f"error: {args.out!r} already holds a run; pass --resume to continue it, or pick another --out")
     model, skill_cfg = load_skill_model(args.skills, device)
-    save_config_json(
-        args.out,
-        {
-            "stage": "baseline-spirl",
-            "env": args.env,
-            "task": args.task,
-            "skills": os.path.abspath(args.skills),
-            "episodes": episodes,
-            "seed": args.seed,
-            "config": to_dict(config),
-        },
-    )
+    record = {
+        "stage": "baseline-spirl", "env": args.env, "task": args.task, "skills": os.path.abspath(args.skills),
+        "episodes": episodes, "seed": args.seed, "config": to_dict(config),
+    }  # fmt: skip
+    state = None
+    if has_run:
+        old = load_config_json(args.out)
+        if old != record:
+            diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
+            raise CheckpointError(f"cannot resume {args.out!r}: it was started with different {', '.join(diff)}")
+        if os.path.exists(ckpt_path):
+            state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=device)
+    os.makedirs(args.out, exist_ok=True)
+    save_config_json(args.out, record)
     low = _make_task_env(args.env, args.task, config.max_episode_steps)
     env = SkillEnv(low, TorchSkillPolicy(model, device), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
     agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.sac, prior=model.prior, device=device, seed=args.seed)
     fields = episode_fields(args.env)
-    log = CSVLog(os.path.join(args.out, "episodes.csv"), fields)
+    csv_path = os.path.join(args.out, "episodes.csv")
+    log = CSVLog(csv_path, fields, truncate_after=(int(state["episodes"]) if state else 0) - 1, key="episode")
 
     class _Episodes(Callback):
         def on_episode_end(self, agent: KLSAC, record: Any) -> None:
             log.write(episode_row(fields, record.episode, record.env_steps, record.ret, record.success, record.info))
 
-    records = learn(agent, env, episodes, seed=args.seed, callback=_Episodes())
-    save_checkpoint(os.path.join(args.out, CHECKPOINT_NAME), agent.training_state())
+    learn(
+        agent, env, episodes, seed=args.seed, callback=_Episodes(), state=state,
+        checkpoint=lambda s: save_checkpoint(ckpt_path, s), checkpoint_every=args.checkpoint_every,
+    )  # fmt: skip
     env.close()
-    successes = sum(r.success for r in records)
-    print(f"baseline spirl: {len(records)} episodes, {records[-1].env_steps if records else 0} env steps, "
-          f"{successes} successes; wrote {os.path.join(args.out, 'episodes.csv')}")  # fmt: skip
+    rows = read_csv(csv_path)
+    successes = sum(r["success"] in ("1", "True", "true") for r in rows)
+    print(f"baseline spirl: {len(rows)} episodes, {rows[-1]['env_steps'] if rows else 0} env steps, "
+          f"{successes} successes; wrote {csv_path}")  # fmt: skip
     return 0
 
 

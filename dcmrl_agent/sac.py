@@ -448,6 +448,10 @@ class Logger(Protocol):
 
 
 # -------------------------------------------------------------------------------------- the loop
+#: what :func:`learn`'s resumable state holds
+LEARN_STATE_KEYS = ("agent", "buffer", "reset_rng", "step", "env_steps", "episodes")
+
+
 def learn(
     agent: KLSAC,
     env: gym.Env,
@@ -457,32 +461,65 @@ def learn(
     logger: Optional[Logger] = None,
     log_interval: int = 1,
     max_episode_steps: int = 0,
+    state: Optional[dict[str, Any]] = None,
+    checkpoint: Optional[Callable[[dict[str, Any]], None]] = None,
+    checkpoint_every: int = 10,
 ) -> list[EpisodeRecord]:
-    """Train ``agent`` on ``env`` for ``total_episodes`` episodes (CleanRL-style loop).
+    """Train ``agent`` on ``env`` until ``total_episodes`` episodes are done (CleanRL-style loop).
 
     Actions come from the prior for the first ``config.learning_starts`` steps, then from the
-    policy; after that, every env step is followed by ``config.gradient_steps`` updates. The
-    env is reset with ``seed`` once (later resets continue its RNG). Low-level steps are counted
-    through ``info["low_level_steps"]`` (1 per step if absent).
+    policy; after that, every env step is followed by ``config.gradient_steps`` updates. Every
+    episode resets the env with a seed drawn from ``np.random.default_rng(seed)``, so a run is a
+    function of ``seed`` and the agent's own generator only. Low-level steps are counted through
+    ``info["low_level_steps"]`` (1 per step if absent).
 
     Args:
         max_episode_steps: truncate episodes after this many env steps (0 = the env's own limit).
         log_interval: dump the logger every this many episodes.
+        state: a state ``checkpoint`` received: continue that run exactly (the agent's networks,
+            optimiser and generator, the replay buffer, the reset seeds and the counters are restored).
+        checkpoint: called with the resumable state (tensors and numbers, keys
+            :data:`LEARN_STATE_KEYS`) after every ``checkpoint_every``-th episode and after the last.
+        checkpoint_every: episodes between ``checkpoint`` calls.
 
     Returns:
-        the finished episodes.
+        the episodes finished in this call (numbered from the first episode of the run).
     """
+    from dcmrl_agent.checkpoint import numpy_rng_state, set_numpy_rng_state
+
     c = agent.config
     callback = callback or Callback()
     buffer = agent.make_buffer(c.buffer_size)
     agent.replay_buffer = buffer
+    reset_rng = np.random.default_rng(seed)
+    step = env_steps = ep_len = done_before = 0
+    if state is not None:
+        missing = [k for k in LEARN_STATE_KEYS if k not in state]
+        if missing:
+            raise KeyError(f"learn state lacks {missing}")
+        agent.load_training_state(state["agent"])
+        buffer.load_state_dict(state["buffer"])
+        set_numpy_rng_state(reset_rng, state["reset_rng"])
+        step, env_steps, done_before = int(state["step"]), int(state["env_steps"]), int(state["episodes"])
     records: list[EpisodeRecord] = []
+
+    def save() -> None:
+        if checkpoint is not None:
+            checkpoint(
+                {
+                    "agent": agent.training_state(), "buffer": buffer.state_dict(), "reset_rng": numpy_rng_state(reset_rng),
+                    "step": step, "env_steps": env_steps, "episodes": done_before + len(records),
+                }
+            )  # fmt: skip
+
     callback.on_training_start(agent)
-    obs, _ = env.reset(seed=seed)
-    step = env_steps = ep_len = 0
+    if done_before >= total_episodes:
+        callback.on_training_end(agent)
+        return records
+    obs, _ = env.reset(seed=int(reset_rng.integers(2**31 - 1)))
     ep_return = 0.0
     stats: dict[str, torch.Tensor] = {}
-    while len(records) < total_episodes:
+    while done_before + len(records) < total_episodes:
         # ---- act and store
         action = agent.act_prior(obs) if step < c.learning_starts else agent.act(obs)
         next_obs, reward, terminated, truncated, info = env.step(action)
@@ -503,19 +540,23 @@ def learn(
         # ---- episode end
         if terminated or truncated:
             success = bool(info.get("is_success", info.get("success", False)))
-            record = EpisodeRecord(len(records), env_steps, ep_return, success, ep_len, dict(info))
+            record = EpisodeRecord(done_before + len(records), env_steps, ep_return, success, ep_len, dict(info))
             records.append(record)
             callback.on_episode_end(agent, record)
             if logger is not None and len(records) % log_interval == 0:
                 recent = records[-100:]
                 logger.record("rollout/ep_rew_mean", float(np.mean([r.ret for r in recent])))
                 logger.record("rollout/success_rate", float(np.mean([r.success for r in recent])))
-                logger.record("time/episodes", len(records))
+                logger.record("time/episodes", done_before + len(records))
                 logger.record("time/env_steps", env_steps)
                 for key, value in stats.items():
                     logger.record(key, float(value))
                 logger.dump(step)
-            obs, _ = env.reset()
+            n_done = done_before + len(records)
+            if n_done % max(checkpoint_every, 1) == 0 or n_done == total_episodes:
+                save()  # before the next reset draws its seed: a resumed run draws the same one
+            if n_done < total_episodes:
+                obs, _ = env.reset(seed=int(reset_rng.integers(2**31 - 1)))
             ep_return, ep_len = 0.0, 0
         if not callback.on_step(agent, step):
             break

@@ -238,19 +238,19 @@ def test_report_errors(tmp_path, capsys):
     assert "no finished trial" in capsys.readouterr().err
 
 
-def test_an_interrupted_adaptation_trial_resumes_and_a_baseline_trial_starts_over(tmp_path, monkeypatch):
+def test_interrupted_trials_resume_except_sac_which_starts_over(tmp_path, monkeypatch):
     seen = {}
     monkeypatch.setattr(stages_mod, "_call", lambda main, argv, what: seen.setdefault(what, argv))
-    for method in ("dcmrl", "spirl"):
+    for method in ("dcmrl", "spirl", "sac"):
         stage = tmp_path / method
         (stage / RUN).mkdir(parents=True)  # what an interrupted attempt leaves
         (stage / RUN / "episodes.csv").write_text("episode\n0\n")
         config = {"kind": "trial", "method": method, "env": "DCMRLMaze-target-v0", "task": 0, "episodes": 4,
                   "condition_episodes": 2, "preset": "smoke", "args": []}  # fmt: skip
         stages_mod.run_stage(config, str(stage), {"meta": str(tmp_path / "m"), "skills": str(tmp_path / "s")})
-    assert seen["dcmrl trial"][0] == "adapt" and "--resume" in seen["dcmrl trial"]
+    assert seen["dcmrl trial"][0] == "adapt" and "--resume" in seen["dcmrl trial"] and "--resume" in seen["spirl trial"]
     assert (tmp_path / "dcmrl" / RUN / "episodes.csv").exists()  # kept for the resumed run
-    assert "--resume" not in seen["spirl trial"] and not (tmp_path / "spirl" / RUN).exists()
+    assert "--resume" not in seen["sac trial"] and not (tmp_path / "sac" / RUN).exists()
 
 
 def test_editing_a_preset_reruns_what_it_affects(monkeypatch):

@@ -86,7 +86,12 @@ def test_interrupted_adaptation_resumes_to_the_same_episodes(meta_run, tmp_path,
     from dcmrl_agent.checkpoint import load_checkpoint
 
     common = ("--condition-episodes", "2", "--episodes", "5")
-    monkeypatch.setattr(adapt_mod.AdaptConfig, "checkpoint_every", 2)  # checkpoints after fine-tuning episodes 2 and 4
+    import dataclasses
+
+    original = adapt_mod.adapt_config_from
+    monkeypatch.setattr(  # checkpoints after fine-tuning episodes 2 and 4 (and the last)
+        adapt_mod, "adapt_config_from", lambda *a: dataclasses.replace(original(*a), checkpoint_every=2)
+    )
     full = tmp_path / "full"
     assert adapt(meta_run, full, *common) == 0
 
@@ -105,7 +110,10 @@ def test_interrupted_adaptation_resumes_to_the_same_episodes(meta_run, tmp_path,
     assert len(read_csv(broken / "episodes.csv")) == 5  # 2 conditioning + 3 fine-tuning rows written
     monkeypatch.setattr(adapt_mod, "collect_episodes", real)
     assert adapt(meta_run, broken, *common) == 2  # an existing run needs --resume
+    calls.clear()
+    monkeypatch.setattr(adapt_mod, "collect_episodes", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
     assert adapt(meta_run, broken, *common, "--resume") == 0
+    assert len(calls) == 3  # from the checkpoint after fine-tuning episode 2: episodes 3-5, no conditioning again
 
     assert read_csv(broken / "episodes.csv") == read_csv(full / "episodes.csv")  # row 4 redone, not duplicated
     a, b = (load_checkpoint(d / CHECKPOINT_NAME, ["agent"]) for d in (full, broken))

@@ -32,6 +32,49 @@ def test_pretrain_then_spirl_baseline(tiny_dataset, tmp_path, capsys):
     assert int(rows[1]["env_steps"]) == 200  # the smoke preset's 100-step episodes
 
 
+def test_interrupted_spirl_baseline_resumes_to_the_same_episodes(tiny_dataset, tmp_path, monkeypatch, capsys):
+    import torch
+
+    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint
+    from dcmrl_agent.skill_env import SkillEnv
+
+    skills = tmp_path / "skills"
+    assert main(["pretrain-skills", "--dataset", tiny_dataset, "--preset", "smoke", "--out", str(skills), "--device", "cpu",
+                 "--no-progress"]) == 0  # fmt: skip
+
+    def spirl(out, *extra):
+        return main(["baseline", "spirl", "--env", "DCMRLMaze-target-v0", "--task", "2", "--skills", str(skills), "--episodes",
+                     "5", "--preset", "smoke", "--seed", "1", "--out", str(out), "--device", "cpu", "--checkpoint-every", "2",
+                     *extra])  # fmt: skip
+
+    assert spirl(tmp_path / "full") == 0
+    real, resets = SkillEnv.reset, []
+
+    def dying(self, **kwargs):
+        resets.append(1)
+        if len(resets) == 4:  # episodes 1-3 done (a checkpoint after the 2nd); dies starting the 4th
+            raise KeyboardInterrupt
+        return real(self, **kwargs)
+
+    monkeypatch.setattr(SkillEnv, "reset", dying)
+    with pytest.raises(KeyboardInterrupt):
+        spirl(tmp_path / "broken")
+    assert len(read_csv(tmp_path / "broken" / "episodes.csv")) == 3
+    with pytest.raises(SystemExit, match="--resume"):
+        spirl(tmp_path / "broken")
+    resets.clear()
+    monkeypatch.setattr(SkillEnv, "reset", lambda self, **kw: (resets.append(1), real(self, **kw))[1])
+    assert spirl(tmp_path / "broken", "--resume") == 0
+    assert len(resets) == 3  # from the checkpoint after episode 2: episodes 3-5 only
+    assert read_csv(tmp_path / "broken" / "episodes.csv") == read_csv(tmp_path / "full" / "episodes.csv")
+    a, b = (load_checkpoint(tmp_path / d / CHECKPOINT_NAME, ["agent"]) for d in ("full", "broken"))
+    assert a["episodes"] == b["episodes"] == 5 and a["step"] == b["step"]
+    for key, value in a["agent"]["model"].items():
+        assert torch.equal(value, b["agent"]["model"][key]), key
+    assert spirl(tmp_path / "broken", "--resume") == 0  # finished: nothing more to do
+    assert len(read_csv(tmp_path / "broken" / "episodes.csv")) == 5
+
+
 def test_missing_dataset_is_a_clean_error(minari_root, tmp_path, capsys):
     assert main(["pretrain-skills", "--dataset", "dcmrltest/none-v0", "--preset", "smoke", "--out", str(tmp_path / "r"), "--no-progress"]) == 2
     assert "cannot load Minari dataset" in capsys.readouterr().err

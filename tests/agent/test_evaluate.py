@@ -79,12 +79,11 @@ def test_evaluate_needs_a_skill_run(tmp_path, capsys):
     assert "config.json" in capsys.readouterr().err
 
 
-def test_baselines_refuse_to_resume(tmp_path, capsys):
-    for name in ("spirl", "sac"):
-        with pytest.raises(SystemExit):
-            main(["baseline", name, "--help"])
-        help_text = " ".join(capsys.readouterr().out.split())
-        assert "--resume not supported" in help_text and "refused" in help_text
+def test_sac_baseline_refuses_to_resume(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["baseline", "sac", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "--resume not supported" in help_text and "refused" in help_text
     with pytest.raises(SystemExit, match="cannot resume"):
         main(
             ["baseline", "sac", "--env", "DCMRLMaze-target-v0", "--task", "0", "--out", str(tmp_path / "s"), "--resume"]
