@@ -1,5 +1,5 @@
 name: kitchen-quick
-description: CPU-sized kitchen comparison (quick presets) on 3 target orderings and 1 seed. Measured on a shared 2-core CPU - stage times add up to 88 min (about 80 min wall time with overlapping runs).
+description: CPU-sized kitchen comparison (quick presets) on 3 target orderings and 1 seed. Measured on a shared 2-core CPU - stage times add up to 66 min, 33 min of wall time with --workers 2 --cpus-per-trial 1.
 domain: kitchen
 preset: quick
 dataset: {episodes: 100, seed: 0}
