@@ -159,8 +159,7 @@ def run_stage(config: dict[str, Any], stage_dir: str, input_dirs: dict[str, str]
     stage = Path(stage_dir)
     run = stage / RUN
     kind = config["kind"]
-    # every stage resumes from its checkpoint except a baseline sac trial, which starts over
-    resumable = kind in ("skills", "meta") or (kind == "trial" and config["method"] != "sac")
+    resumable = kind != "dataset"  # skills, meta-training and every trial continue from their checkpoints
     if run.exists() and not resumable:
         shutil.rmtree(run)  # an interrupted earlier attempt: start it over
     common = ["--seed", str(config.get("seed", 0)), "--out", str(run), "--no-progress"]

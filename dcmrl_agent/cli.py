@@ -4,14 +4,14 @@ Subcommands::
 
     dcmrl pretrain-skills --dataset ID --preset P --seed S --out DIR [--device auto|cpu|cuda] [--resume]
     dcmrl baseline spirl --env ID --task K --skills DIR --episodes N --seed S --out DIR [--preset P] [--resume]
-    dcmrl baseline sac   --env ID --task K --episodes N --seed S --out DIR [--preset P]
+    dcmrl baseline sac   --env ID --task K --episodes N --seed S --out DIR [--preset P] [--resume]
     dcmrl evaluate skills --skills DIR [--env ID] --episodes N --seed S --out DIR [--steps T]   (maze coverage / kitchen subtasks)
     dcmrl meta-train --env ID --skills DIR --preset P --seed S --out DIR [--resume] [switches]  (see meta_cli)
     dcmrl baseline simpl --env ID --skills DIR --preset P --seed S --out DIR [--resume]
     dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR [--resume]
 
 Every subcommand writes ``config.json`` under ``--out`` and refuses to touch an existing run
-unless ``--resume`` is given (``baseline sac`` cannot resume: it refuses ``--resume``).
+unless ``--resume`` is given.
 Baselines write ``episodes.csv`` (``episode, env_steps, return,
 success``, and ``subtasks`` in the kitchen: one row per training episode).
 """
@@ -53,14 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
     bsub = b.add_subparsers(dest="baseline", required=True)
     s = bsub.add_parser("spirl", help="SPiRL: KL-SAC from scratch on the high level, regularised to the pre-trained skill prior")
     s.add_argument("--skills", required=True, help="a pretrain-skills run directory")
-    s.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
-    s.add_argument("--checkpoint-every", type=int, default=10, help="episodes between resumable checkpoints (default 10)")
     a = bsub.add_parser("sac", help="SB3 SAC on raw actions with the same episode budget")
-    a.add_argument(
-        "--resume", action="store_true",
-        help="not supported: this baseline keeps no resumable state and always starts fresh; --resume is refused with an error",
-    )  # fmt: skip
     for q in (s, a):
+        q.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
+        q.add_argument("--checkpoint-every", type=int, default=10, help="episodes between resumable checkpoints (default 10)")
         q.add_argument("--env", required=True, help="env id, e.g. DCMRLMaze-target-v0")
         q.add_argument("--task", type=int, required=True, help="task index within the env's family")
         q.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
@@ -116,18 +112,6 @@ def _pretrain(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------ baselines
-def _prepare_out(out: str, resume: bool) -> None:
-    """For ``baseline sac``, which keeps no resumable state: a fresh ``out`` or a clear error."""
-    if resume:
-        where = f" ({out!r} already holds a run)" if os.path.exists(os.path.join(out, "config.json")) else ""
-        raise SystemExit(
-            f"error: baseline sac cannot resume (no resumable state is kept); run again without --resume into a fresh --out{where}"
-        )
-    if os.path.exists(os.path.join(out, "config.json")):
-        raise SystemExit(f"error: {out!r} already holds a run; pick another --out")
-    os.makedirs(out, exist_ok=True)
-
-
 def _make_task_env(env_id: str, task: int, max_episode_steps: int) -> Any:
     import gymnasium as gym
 
@@ -139,14 +123,7 @@ def _make_task_env(env_id: str, task: int, max_episode_steps: int) -> Any:
 
 
 def _baseline_spirl(args: argparse.Namespace) -> int:
-    from dcmrl_agent.checkpoint import (
-        CHECKPOINT_NAME,
-        CheckpointError,
-        load_checkpoint,
-        load_config_json,
-        save_checkpoint,
-        save_config_json,
-    )
+    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
     from dcmrl_agent.config import baseline_preset, to_dict
     from dcmrl_agent.sac import KLSAC, LEARN_STATE_KEYS, Callback, learn
     from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
@@ -159,24 +136,15 @@ def _baseline_spirl(args: argparse.Namespace) -> int:
         raise SystemExit(f"error: --checkpoint-every must be >= 1, got {args.checkpoint_every}")
     device = resolve_device(args.device)
     ckpt_path = os.path.join(args.out, CHECKPOINT_NAME)
-    has_run = os.path.exists(os.path.join(args.out, "config.json")) or os.path.exists(ckpt_path)
-    if has_run and not args.resume:
+    if os.path.exists(os.path.join(args.out, "config.json")) and not args.resume:
         raise SystemExit(f"error: {args.out!r} already holds a run; pass --resume to continue it, or pick another --out")
     model, skill_cfg = load_skill_model(args.skills, device)
     record = {
         "stage": "baseline-spirl", "env": args.env, "task": args.task, "skills": os.path.abspath(args.skills),
         "episodes": episodes, "seed": args.seed, "config": to_dict(config),
     }  # fmt: skip
-    state = None
-    if has_run:
-        old = load_config_json(args.out)
-        if old != record:
-            diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
-            raise CheckpointError(f"cannot resume {args.out!r}: it was started with different {', '.join(diff)}")
-        if os.path.exists(ckpt_path):
-            state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=device)
-    os.makedirs(args.out, exist_ok=True)
-    save_config_json(args.out, record)
+    _check_resume(args.out, record, args.resume)
+    state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=device) if args.resume and os.path.exists(ckpt_path) else None
     low = _make_task_env(args.env, args.task, config.max_episode_steps)
     env = SkillEnv(low, TorchSkillPolicy(model, device), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
     agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.sac, prior=model.prior, device=device, seed=args.seed)
@@ -204,24 +172,34 @@ def _baseline_sac(args: argparse.Namespace) -> int:
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from dcmrl_agent.checkpoint import save_config_json
+    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
     from dcmrl_agent.config import baseline_preset, to_dict
+    from dcmrl_agent.sb3_state import SAC_STATE_KEYS, restore_sac_state, sac_state
     from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, resolve_device
+    from dcmrl_agent.wrappers import SeededResets
 
     config = baseline_preset(args.preset, _domain_of(args.env))
     episodes = args.episodes if args.episodes is not None else config.episodes
+    if args.checkpoint_every < 1:
+        raise SystemExit(f"error: --checkpoint-every must be >= 1, got {args.checkpoint_every}")
     device = resolve_device(args.device)
-    _prepare_out(args.out, args.resume)
-    save_config_json(
-        args.out,
-        {"stage": "baseline-sac", "env": args.env, "task": args.task, "episodes": episodes, "seed": args.seed, "config": to_dict(config)},
-    )
-    env = _make_task_env(args.env, args.task, config.max_episode_steps)
-    limit = env.spec.max_episode_steps if env.spec is not None and env.spec.max_episode_steps else 2000
+    record = {"stage": "baseline-sac", "env": args.env, "task": args.task, "episodes": episodes, "seed": args.seed, "config": to_dict(config)}
+    ckpt_path = os.path.join(args.out, CHECKPOINT_NAME)
+    _check_resume(args.out, record, args.resume)
+    state = load_checkpoint(ckpt_path, SAC_STATE_KEYS, map_location="cpu") if args.resume and os.path.exists(ckpt_path) else None
+    done_before = int(state["callback"]["done"]) if state is not None else 0
+    fields = episode_fields(args.env)
+    csv_path = os.path.join(args.out, "episodes.csv")
+    log = CSVLog(csv_path, fields, truncate_after=done_before - 1, key="episode")
+    if done_before >= episodes:
+        print(f"baseline sac: {args.out} already finished its {episodes} episodes")
+        return 0
+    seeded = SeededResets(_make_task_env(args.env, args.task, config.max_episode_steps), args.seed)
+    limit = seeded.spec.max_episode_steps if seeded.spec is not None and seeded.spec.max_episode_steps else 2000
     c = config.sac
     model = SAC(
         "MlpPolicy",
-        env,
+        seeded,
         learning_rate=c.lr,
         buffer_size=c.buffer_size,
         learning_starts=c.learning_starts,
@@ -234,16 +212,20 @@ def _baseline_sac(args: argparse.Namespace) -> int:
         seed=args.seed,
         verbose=0,
     )
-    fields = episode_fields(args.env)
-    log = CSVLog(os.path.join(args.out, "episodes.csv"), fields)
+    if state is not None:
+        restore_sac_state(model, seeded, state)
 
     class _Episodes(BaseCallback):
-        """Writes one episodes.csv row per finished episode; stops after ``episodes``."""
+        """One episodes.csv row per finished episode, a checkpoint every ``--checkpoint-every``; stops after ``episodes``."""
 
-        def __init__(self) -> None:
+        def __init__(self, done: int, ret: float) -> None:
             super().__init__()
-            self.done = 0
-            self.ret = 0.0
+            self.done, self.ret, self.pending = done, ret, False
+
+        def _on_rollout_start(self) -> None:  # between two env steps: a consistent state
+            if self.pending:
+                save_checkpoint(ckpt_path, sac_state(self.model, seeded, {"done": self.done, "ret": self.ret}))
+                self.pending = False
 
         def _on_step(self) -> bool:
             self.ret += float(self.locals["rewards"][0])
@@ -253,14 +235,35 @@ def _baseline_sac(args: argparse.Namespace) -> int:
                 log.write(episode_row(fields, self.done, self.num_timesteps, self.ret, success, info))
                 self.done += 1
                 self.ret = 0.0
+                self.pending = self.done % args.checkpoint_every == 0
             return self.done < episodes
 
-    callback = _Episodes()
-    model.learn(total_timesteps=episodes * limit, callback=callback)
-    model.save(os.path.join(args.out, "sb3_sac.zip"))
-    env.close()
-    print(f"baseline sac: {callback.done} episodes, {model.num_timesteps} env steps; wrote {os.path.join(args.out, 'episodes.csv')}")
+    callback = _Episodes(done_before, float(state["callback"]["ret"]) if state is not None else 0.0)
+    model.learn(total_timesteps=(episodes - done_before) * limit, callback=callback, reset_num_timesteps=state is None)
+    # finished: what a resumed run needs to see (the state itself is not continued from)
+    save_checkpoint(ckpt_path, sac_state(model, seeded, {"done": callback.done, "ret": 0.0}))
+    tmp = os.path.join(args.out, ".sb3_sac.tmp.zip")
+    model.save(tmp)  # SB3's own format (for SAC.load), written then renamed
+    os.replace(tmp, os.path.join(args.out, "sb3_sac.zip"))
+    model.env.close()
+    print(f"baseline sac: {callback.done} episodes, {model.num_timesteps} env steps; wrote {csv_path}")
     return 0
+
+
+def _check_resume(out: str, record: dict[str, Any], resume: bool) -> None:
+    """A fresh ``out``, or (with ``resume``) one whose ``config.json`` matches ``record``; then (re)write it."""
+    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, CheckpointError, load_config_json, save_config_json
+
+    has_run = os.path.exists(os.path.join(out, "config.json")) or os.path.exists(os.path.join(out, CHECKPOINT_NAME))
+    if has_run and not resume:
+        raise SystemExit(f"error: {out!r} already holds a run; pass --resume to continue it, or pick another --out")
+    if has_run:
+        old = load_config_json(out)
+        if old != record:
+            diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
+            raise CheckpointError(f"cannot resume {out!r}: it was started with different {', '.join(diff)}")
+    os.makedirs(out, exist_ok=True)
+    save_config_json(out, record)
 
 
 # ------------------------------------------------------------------------------------- evaluate

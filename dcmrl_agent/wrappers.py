@@ -25,3 +25,28 @@ class FixedTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None) -> tuple[Any, dict[str, Any]]:
         return self.env.reset(seed=seed, options={**(options or {}), "task_id": self.task_id})
+
+
+class SeededResets(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Every reset without a seed draws one from a generator of its own (seeded with ``seed``).
+
+    A library that resets an env without a seed (a vector env's automatic reset) then still gives
+    each episode a reproducible seed; with the generator's state and :attr:`last_seed` saved, the
+    env can be put back exactly where it was just after its last reset
+    (``env.reset(seed=last_seed)`` with the generator's state restored). A reset with an explicit
+    seed uses it and draws nothing.
+    """
+
+    def __init__(self, env: gym.Env, seed: int) -> None:
+        import numpy as np
+
+        gym.utils.RecordConstructorArgs.__init__(self, seed=seed)
+        gym.Wrapper.__init__(self, env)
+        self.seed_rng = np.random.default_rng([int(seed), 0x5EED])
+        self.last_seed: Optional[int] = None
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None) -> tuple[Any, dict[str, Any]]:
+        if seed is None:
+            seed = int(self.seed_rng.integers(2**31 - 1))
+        self.last_seed = int(seed)
+        return self.env.reset(seed=self.last_seed, options=options)

@@ -238,7 +238,7 @@ def test_report_errors(tmp_path, capsys):
     assert "no finished trial" in capsys.readouterr().err
 
 
-def test_interrupted_trials_resume_except_sac_which_starts_over(tmp_path, monkeypatch):
+def test_interrupted_trials_resume_from_their_checkpoints(tmp_path, monkeypatch):
     seen = {}
     monkeypatch.setattr(stages_mod, "_call", lambda main, argv, what: seen.setdefault(what, argv))
     for method in ("dcmrl", "spirl", "sac"):
@@ -248,9 +248,9 @@ def test_interrupted_trials_resume_except_sac_which_starts_over(tmp_path, monkey
         config = {"kind": "trial", "method": method, "env": "DCMRLMaze-target-v0", "task": 0, "episodes": 4,
                   "condition_episodes": 2, "preset": "smoke", "args": []}  # fmt: skip
         stages_mod.run_stage(config, str(stage), {"meta": str(tmp_path / "m"), "skills": str(tmp_path / "s")})
-    assert seen["dcmrl trial"][0] == "adapt" and "--resume" in seen["dcmrl trial"] and "--resume" in seen["spirl trial"]
-    assert (tmp_path / "dcmrl" / RUN / "episodes.csv").exists()  # kept for the resumed run
-    assert "--resume" not in seen["sac trial"] and not (tmp_path / "sac" / RUN).exists()
+        assert (stage / RUN / "episodes.csv").exists()  # kept for the resumed run
+    assert seen["dcmrl trial"][0] == "adapt"
+    assert all("--resume" in seen[f"{m} trial"] for m in ("dcmrl", "spirl", "sac"))
 
 
 def test_editing_a_preset_reruns_what_it_affects(monkeypatch):

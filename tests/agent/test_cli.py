@@ -89,6 +89,44 @@ def test_sac_baseline(tmp_path):
     assert len(rows) == 2 and rows[-1]["env_steps"] == "200"
 
 
+def test_interrupted_sac_baseline_resumes_to_the_same_episodes(tmp_path, monkeypatch, capsys):
+    """SB3 SAC killed after a checkpoint; --resume gives the rows and networks of an unbroken run."""
+    import torch
+
+    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint
+    from dcmrl_agent.wrappers import SeededResets
+
+    def sac(out, *extra):
+        return main(["baseline", "sac", "--env", "DCMRLMaze-target-v0", "--task", "0", "--episodes", "5", "--preset", "smoke",
+                     "--seed", "3", "--out", str(out), "--device", "cpu", "--checkpoint-every", "2", *extra])  # fmt: skip
+
+    assert sac(tmp_path / "full") == 0
+    real, resets = SeededResets.reset, []
+
+    def dying(self, **kwargs):
+        resets.append(1)
+        if len(resets) == 4:  # the reset after episode 3 (the first reset starts episode 1)
+            raise KeyboardInterrupt
+        return real(self, **kwargs)
+
+    monkeypatch.setattr(SeededResets, "reset", dying)
+    with pytest.raises(KeyboardInterrupt):
+        sac(tmp_path / "broken")
+    assert len(read_csv(tmp_path / "broken" / "episodes.csv")) == 2  # episode 3 ended but was never written
+    resets.clear()
+    monkeypatch.setattr(SeededResets, "reset", lambda self, **kw: (resets.append(1), real(self, **kw))[1])
+    with pytest.raises(SystemExit, match="--resume"):
+        sac(tmp_path / "broken")
+    assert sac(tmp_path / "broken", "--resume") == 0
+    assert len(resets) == 4  # put back after episode 2's reset, then the resets after episodes 3, 4 and 5
+    assert read_csv(tmp_path / "broken" / "episodes.csv") == read_csv(tmp_path / "full" / "episodes.csv")
+    a, b = (load_checkpoint(tmp_path / d / CHECKPOINT_NAME, ["policy"]) for d in ("full", "broken"))
+    for key, value in a["policy"].items():
+        assert torch.equal(value, b["policy"][key]), key
+    assert (tmp_path / "broken" / "sb3_sac.zip").is_file()
+    assert sac(tmp_path / "broken", "--resume") == 0 and "already finished" in capsys.readouterr().out
+
+
 def test_episode_fields_and_subtasks():
     from dcmrl_agent.utils import episode_fields, subtasks_of
 

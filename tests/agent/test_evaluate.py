@@ -79,18 +79,6 @@ def test_evaluate_needs_a_skill_run(tmp_path, capsys):
     assert "config.json" in capsys.readouterr().err
 
 
-def test_sac_baseline_refuses_to_resume(tmp_path, capsys):
-    with pytest.raises(SystemExit):
-        main(["baseline", "sac", "--help"])
-    help_text = " ".join(capsys.readouterr().out.split())
-    assert "--resume not supported" in help_text and "refused" in help_text
-    with pytest.raises(SystemExit, match="cannot resume"):
-        main(
-            ["baseline", "sac", "--env", "DCMRLMaze-target-v0", "--task", "0", "--out", str(tmp_path / "s"), "--resume"]
-        )
-    assert not (tmp_path / "s").exists()
-
-
 # ------------------------------------------------------------------------------------------ kitchen
 def test_subtask_stats_count_each_subtask_once_per_episode():
     from dcmrl_agent.evaluate_kitchen import subtask_stats
