@@ -1,6 +1,8 @@
 """Tables and plots of a benchmark run: ``python -m benchmarks.report OUT [--window 10]``.
 
-Reads every finished trial under ``OUT`` (``trial/**/stage.json`` with ``run/episodes.csv``) and writes:
+Reads every finished trial under ``OUT`` (``trial/**/stage.json`` with ``run/episodes.csv``) of the
+runner's latest plan (``plan.json``; folders of an earlier plan are named and ignored; an output
+folder without ``plan.json`` is read whole) and writes:
 
 - ``results_tidy.csv``: one row per (method, env, task, seed, episode);
 - ``results.md``: per target env and method, the mean and 95% bootstrap confidence interval over
