@@ -38,11 +38,11 @@ import torch
 
 from dcmrl_agent.checkpoint import (
     CHECKPOINT_NAME,
-    CheckpointError,
     atomic_write_bytes,
+    check_same_run,
     load_checkpoint,
-    load_config_json,
     numpy_rng_state,
+    refuse_existing_run,
     save_checkpoint,
     save_config_json,
     set_numpy_rng_state,
@@ -181,9 +181,7 @@ def adapt(
     if config.checkpoint_every < 1:
         raise ConfigError(f"checkpoint_every must be >= 1, got {config.checkpoint_every}")
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
-    has_run = os.path.exists(os.path.join(out_dir, "config.json")) or os.path.exists(ckpt_path)
-    if has_run and not resume:
-        raise FileExistsError(f"{out_dir!r} already holds a run; pass --resume to continue it, or pick another --out")
+    has_run = refuse_existing_run(out_dir, resume)
     dev = resolve_device(device)
     agent, skills, record = load_meta_agent(meta_dir, dev)
     meta_cfg = agent.config
@@ -200,10 +198,7 @@ def adapt(
     }  # fmt: skip
     state: Optional[dict[str, Any]] = None
     if has_run:
-        old = load_config_json(out_dir)
-        if old != run_record:
-            diff = sorted(k for k in set(old) | set(run_record) if old.get(k) != run_record.get(k))
-            raise CheckpointError(f"cannot resume {out_dir!r}: it was started with different {', '.join(diff)}")
+        check_same_run(out_dir, run_record)
         if os.path.exists(ckpt_path):
             state = load_checkpoint(ckpt_path, RESUME_KEYS, map_location=dev)
     os.makedirs(out_dir, exist_ok=True)

@@ -118,6 +118,36 @@ def load_config_json(directory: str | os.PathLike[str]) -> dict[str, Any]:
         raise CheckpointError(f"{path!r} is not valid JSON: {err}") from err
 
 
+def refuse_existing_run(directory: str | os.PathLike[str], resume: bool) -> bool:
+    """Whether ``directory`` already holds a run (a ``config.json`` or a checkpoint).
+
+    Raises:
+        FileExistsError: it does and ``resume`` is False (nothing is overwritten).
+    """
+    directory = os.fspath(directory)
+    has_run = os.path.exists(os.path.join(directory, CONFIG_NAME)) or os.path.exists(os.path.join(directory, CHECKPOINT_NAME))
+    if has_run and not resume:
+        raise FileExistsError(f"{directory!r} already holds a run; pass resume=True (--resume) to continue it, or pick another --out")
+    return has_run
+
+
+def check_same_run(directory: str | os.PathLike[str], record: Mapping[str, Any]) -> None:
+    """Check that the run in ``directory`` was started with ``record`` (its ``config.json``), before resuming it.
+
+    Raises:
+        CheckpointError: ``config.json`` is missing or unreadable, or differs from ``record``; the
+            message names the differing keys (and, under ``config``, the differing settings).
+    """
+    old = load_config_json(directory)
+    if old == dict(record):
+        return
+    diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
+    if "config" in diff and isinstance(old.get("config"), dict) and isinstance(record.get("config"), dict):
+        a, b = old["config"], record["config"]
+        diff += [f"config.{k}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    raise CheckpointError(f"cannot resume {os.fspath(directory)!r}: it was started with different {', '.join(diff)}")
+
+
 # ------------------------------------------------------------------------------ generator states
 def numpy_rng_state(rng: np.random.Generator) -> dict[str, Any]:
     """The state of a numpy ``Generator`` as plain containers (safe for ``weights_only`` loading).

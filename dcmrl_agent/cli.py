@@ -24,6 +24,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any, Optional
 
+
 def _domain_of(name: str) -> str:
     return "kitchen" if "kitchen" in name.lower() else "maze"
 
@@ -136,15 +137,14 @@ def _baseline_spirl(args: argparse.Namespace) -> int:
         raise SystemExit(f"error: --checkpoint-every must be >= 1, got {args.checkpoint_every}")
     device = resolve_device(args.device)
     ckpt_path = os.path.join(args.out, CHECKPOINT_NAME)
-    if os.path.exists(os.path.join(args.out, "config.json")) and not args.resume:
-        raise SystemExit(f"error: {args.out!r} already holds a run; pass --resume to continue it, or pick another --out")
+    has_run = _refuse_existing_run(args.out, args.resume)  # before the skills are loaded
     model, skill_cfg = load_skill_model(args.skills, device)
     record = {
         "stage": "baseline-spirl", "env": args.env, "task": args.task, "skills": os.path.abspath(args.skills),
         "episodes": episodes, "seed": args.seed, "config": to_dict(config),
     }  # fmt: skip
-    _check_resume(args.out, record, args.resume)
-    state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=device) if args.resume and os.path.exists(ckpt_path) else None
+    _start_or_resume(args.out, record, has_run)
+    state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=device) if has_run and os.path.exists(ckpt_path) else None
     low = _make_task_env(args.env, args.task, config.max_episode_steps)
     env = SkillEnv(low, TorchSkillPolicy(model, device), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
     agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.sac, prior=model.prior, device=device, seed=args.seed)
@@ -185,8 +185,9 @@ def _baseline_sac(args: argparse.Namespace) -> int:
     device = resolve_device(args.device)
     record = {"stage": "baseline-sac", "env": args.env, "task": args.task, "episodes": episodes, "seed": args.seed, "config": to_dict(config)}
     ckpt_path = os.path.join(args.out, CHECKPOINT_NAME)
-    _check_resume(args.out, record, args.resume)
-    state = load_checkpoint(ckpt_path, SAC_STATE_KEYS, map_location="cpu") if args.resume and os.path.exists(ckpt_path) else None
+    has_run = _refuse_existing_run(args.out, args.resume)
+    _start_or_resume(args.out, record, has_run)
+    state = load_checkpoint(ckpt_path, SAC_STATE_KEYS, map_location="cpu") if has_run and os.path.exists(ckpt_path) else None
     done_before = int(state["callback"]["done"]) if state is not None else 0
     fields = episode_fields(args.env)
     csv_path = os.path.join(args.out, "episodes.csv")
@@ -250,18 +251,22 @@ def _baseline_sac(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_resume(out: str, record: dict[str, Any], resume: bool) -> None:
-    """A fresh ``out``, or (with ``resume``) one whose ``config.json`` matches ``record``; then (re)write it."""
-    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, CheckpointError, load_config_json, save_config_json
+def _refuse_existing_run(out: str, resume: bool) -> bool:
+    """:func:`~dcmrl_agent.checkpoint.refuse_existing_run`, exiting with its message (the baselines' behaviour)."""
+    from dcmrl_agent.checkpoint import refuse_existing_run
 
-    has_run = os.path.exists(os.path.join(out, "config.json")) or os.path.exists(os.path.join(out, CHECKPOINT_NAME))
-    if has_run and not resume:
-        raise SystemExit(f"error: {out!r} already holds a run; pass --resume to continue it, or pick another --out")
+    try:
+        return refuse_existing_run(out, resume)
+    except FileExistsError as err:
+        raise SystemExit(f"error: {err}") from err
+
+
+def _start_or_resume(out: str, record: dict[str, Any], has_run: bool) -> None:
+    """Check a run being resumed against ``record`` (``config.json``), then write ``config.json``."""
+    from dcmrl_agent.checkpoint import check_same_run, save_config_json
+
     if has_run:
-        old = load_config_json(out)
-        if old != record:
-            diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
-            raise CheckpointError(f"cannot resume {out!r}: it was started with different {', '.join(diff)}")
+        check_same_run(out, record)
     os.makedirs(out, exist_ok=True)
     save_config_json(out, record)
 

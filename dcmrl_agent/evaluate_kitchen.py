@@ -23,8 +23,8 @@ from __future__ import annotations
 import io
 import json
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Callable
 
 import gymnasium as gym
 import numpy as np

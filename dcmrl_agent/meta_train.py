@@ -76,9 +76,11 @@ from torch import nn
 from dcmrl_agent.checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
+    check_same_run,
     load_checkpoint,
     load_config_json,
     numpy_rng_state,
+    refuse_existing_run,
     save_checkpoint,
     save_config_json,
     set_numpy_rng_state,
@@ -932,9 +934,7 @@ def meta_train(
     if config.domain != domain_of_env(env_id):
         raise ConfigError(f"the config is for the {config.domain} domain, but {env_id!r} is a {domain_of_env(env_id)} env")
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
-    has_run = os.path.exists(os.path.join(out_dir, "config.json")) or os.path.exists(ckpt_path)
-    if has_run and not resume:
-        raise FileExistsError(f"{out_dir!r} already holds a run; pass --resume to continue it, or pick another --out")
+    has_run = refuse_existing_run(out_dir, resume)
 
     # ---- skills (frozen) and envs: one env per task, all stepping together
     skills, skill_cfg = load_skill_model(skills_dir, dev)
@@ -948,10 +948,7 @@ def meta_train(
     task_ids = list(range(n_tasks))
     record = run_record(config, env_id, skills_dir, seed, task_ids, preset)
     if has_run:
-        old = load_config_json(out_dir)
-        if old != record:
-            diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
-            raise CheckpointError(f"cannot resume {out_dir!r}: it was started with different {', '.join(diff)}")
+        check_same_run(out_dir, record)
     os.makedirs(out_dir, exist_ok=True)
     save_config_json(out_dir, record)
     per_epoch = config.prior_episodes + config.posterior_episodes

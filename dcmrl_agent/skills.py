@@ -36,9 +36,11 @@ from torch import nn
 from dcmrl_agent.checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
+    check_same_run,
     load_checkpoint,
     load_config_json,
     numpy_rng_state,
+    refuse_existing_run,
     save_checkpoint,
     save_config_json,
     set_numpy_rng_state,
@@ -335,17 +337,9 @@ def pretrain_skills(
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     record = _run_record(config, dataset_id, seed)
     os.makedirs(out_dir, exist_ok=True)
-    has_run = os.path.exists(os.path.join(out_dir, "config.json")) or os.path.exists(ckpt_path)
-    if has_run and not resume:
-        raise FileExistsError(f"{out_dir!r} already holds a run; pass resume=True (--resume) to continue it, or pick another --out")
+    has_run = refuse_existing_run(out_dir, resume)
     if has_run:
-        old = load_config_json(out_dir)
-        if old != record:
-            diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
-            if "config" in diff:
-                a, b = old.get("config", {}), record["config"]
-                diff += [f"config.{k}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
-            raise CheckpointError(f"cannot resume {out_dir!r}: it was started with different {', '.join(diff)}")
+        check_same_run(out_dir, record)
     save_config_json(out_dir, record)
 
     # ---- data: episodes -> train / validation chunk samplers
