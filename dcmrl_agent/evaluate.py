@@ -21,6 +21,7 @@ from __future__ import annotations
 import io
 import json
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any, Optional, SupportsFloat
 
@@ -156,6 +157,78 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [int(s) for s in np.random.SeedSequence([seed, 0xC0FE]).generate_state(episodes)]
 
 
+def prior_latents(model: SkillModel, device: torch.device, generator: torch.Generator) -> Callable[[np.ndarray], np.ndarray]:
+    """``obs -> z``: a skill latent ``z ~ p(z | obs)`` from the learned prior, noise drawn from ``generator``."""
+
+    def sample(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            mean, log_std = model.prior_dist(torch.as_tensor(obs, dtype=torch.float32, device=device)[None])
+        return rsample(mean.cpu(), log_std.cpu(), generator)[0].numpy()
+
+    return sample
+
+
+def uniform_actions(space: gym.spaces.Box, seed: int) -> Callable[[Any], np.ndarray]:
+    """``obs -> action``: uniform random actions in ``space`` from a ``numpy`` generator seeded by ``seed``."""
+    rng = np.random.default_rng([seed, 0xAC7])
+    low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+    return lambda _obs: rng.uniform(low, high).astype(np.float32)
+
+
+def result_paths(
+    out_dir: str | os.PathLike[str], names: tuple[str, str], episodes: int, steps: int, overwrite: bool
+) -> tuple[str, str]:
+    """The two result files under ``out_dir``, after checking the common arguments of an evaluation.
+
+    Raises:
+        ValueError: ``episodes < 1`` or ``steps < 0``.
+        FileExistsError: either file exists and ``overwrite`` is False.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if steps < 0:
+        raise ValueError(f"steps must be >= 0 (0 = the env's time limit), got {steps}")
+    out_dir = os.fspath(out_dir)
+    paths = (os.path.join(out_dir, names[0]), os.path.join(out_dir, names[1]))
+    if not overwrite and any(os.path.exists(p) for p in paths):
+        raise FileExistsError(f"{out_dir!r} already holds {names[0]} / {names[1]}; pass --overwrite or pick another --out")
+    return paths
+
+
+def load_skills_for(
+    skills_dir: str | os.PathLike[str], domain: str, purpose: str, env: gym.Env, env_id: str, device: torch.device
+) -> tuple[SkillModel, Any]:
+    """The skill model of ``skills_dir``, checked to be of ``domain`` and to fit ``env``'s spaces.
+
+    Raises:
+        CheckpointError: not a skill run (or an unusable checkpoint), skills of another domain
+            (checked before loading: their networks have other shapes), or other dimensions than ``env``.
+    """
+    record = load_config_json(skills_dir)
+    found = record.get("config", {}).get("domain") if record.get("stage") == SKILL_STAGE else domain
+    if found != domain:
+        raise CheckpointError(f"{os.fspath(skills_dir)!r} holds {found!r} skills; {purpose} needs {domain} skills")
+    model, cfg = load_skill_model(skills_dir, device)  # raises if it is not a skill run
+    obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
+    if obs_shape != (cfg.obs_dim,) or act_shape != (cfg.action_dim,):
+        raise CheckpointError(
+            f"skills in {os.fspath(skills_dir)!r} take observations ({cfg.obs_dim},) and actions ({cfg.action_dim},); "
+            f"{env_id} has {obs_shape} and {act_shape}"
+        )
+    return model, cfg
+
+
+def save_png(fig: Any, path: str | os.PathLike[str]) -> str:
+    """Save a matplotlib figure as a PNG atomically (written in memory, then renamed into place) and close it."""
+    from dcmrl_envs.maze.plot import pyplot
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100)
+    pyplot().close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+    return os.fspath(path)
+
+
 def rollout_prior_skills(
     model: SkillModel,
     env_id: str,
@@ -173,17 +246,14 @@ def rollout_prior_skills(
     cfg = model.config
     recorder = _PositionRecorder(make_coverage_env(env_id, steps))
     env = SkillEnv(recorder, TorchSkillPolicy(model, dev), cfg.latent_dim, cfg.horizon, latent_bound)
-    gen = torch.Generator().manual_seed(seed)
+    latent = prior_latents(model, dev, torch.Generator().manual_seed(seed))
     paths = []
     try:
         for reset_seed in episode_seeds(seed, episodes):
             obs, _ = env.reset(seed=reset_seed)
             done = False
             while not done:
-                with torch.no_grad():
-                    mean, log_std = model.prior_dist(torch.as_tensor(obs, dtype=torch.float32, device=dev)[None])
-                    z = rsample(mean.cpu(), log_std.cpu(), gen)[0].numpy()
-                obs, _, terminated, truncated, _ = env.step(z)
+                obs, _, terminated, truncated, _ = env.step(latent(obs))
                 done = terminated or truncated
             paths.append(recorder.trajectory())
     finally:
@@ -194,17 +264,14 @@ def rollout_prior_skills(
 def rollout_random(env_id: str, episodes: int, steps: int, seed: int) -> list[np.ndarray]:
     """Episodes of uniform random actions in the env's action box (``numpy`` generator from ``seed``)."""
     recorder = _PositionRecorder(make_coverage_env(env_id, steps))
-    rng = np.random.default_rng([seed, 0xAC7])
-    space = recorder.action_space
-    low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+    act = uniform_actions(recorder.action_space, seed)
     paths = []
     try:
         for reset_seed in episode_seeds(seed, episodes):
-            recorder.reset(seed=reset_seed)
+            obs, _ = recorder.reset(seed=reset_seed)
             done = False
             while not done:
-                action = rng.uniform(low, high).astype(np.float32)
-                _, _, terminated, truncated, _ = recorder.step(action)
+                obs, _, terminated, truncated, _ = recorder.step(act(obs))
                 done = terminated or truncated
             paths.append(recorder.trajectory())
     finally:
@@ -250,11 +317,7 @@ def plot_coverage(
         )
     fig.suptitle(title)
     fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
-    plt.close(fig)
-    atomic_write_bytes(path, buffer.getvalue())
-    return os.fspath(path)
+    return save_png(fig, path)
 
 
 @dataclass(frozen=True)
@@ -297,32 +360,16 @@ def evaluate_skills(
             skills belong to another domain or do not fit the env's observations / actions.
         ValueError: bad ``episodes`` / ``steps``, or ``env_id`` is not a maze env.
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if steps < 0:
-        raise ValueError(f"steps must be >= 0 (0 = the env's time limit), got {steps}")
+    json_path, png_path = result_paths(out_dir, (JSON_NAME, PNG_NAME), episodes, steps, overwrite)
     out_dir = os.fspath(out_dir)
-    json_path, png_path = os.path.join(out_dir, JSON_NAME), os.path.join(out_dir, PNG_NAME)
-    if not overwrite and (os.path.exists(json_path) or os.path.exists(png_path)):
-        raise FileExistsError(
-            f"{out_dir!r} already holds {JSON_NAME} / {PNG_NAME}; pass --overwrite or pick another --out"
-        )
     steps = steps or default_steps(env_id)
     dev = resolve_device(device)
-    record = load_config_json(skills_dir)
-    domain = record.get("config", {}).get("domain") if record.get("stage") == SKILL_STAGE else "maze"
-    if domain != "maze":  # checked before loading: another domain's networks have other shapes
-        raise CheckpointError(f"{os.fspath(skills_dir)!r} holds {domain!r} skills; coverage needs maze skills")
-    model, cfg = load_skill_model(skills_dir, dev)  # raises if it is not a skill run
     probe = make_coverage_env(env_id, steps)
     layout = np.asarray(probe.unwrapped.layout)
-    obs_shape, act_shape = probe.observation_space.shape, probe.action_space.shape
-    probe.close()
-    if obs_shape != (cfg.obs_dim,) or act_shape != (cfg.action_dim,):
-        raise CheckpointError(
-            f"skills in {os.fspath(skills_dir)!r} take observations ({cfg.obs_dim},) and actions ({cfg.action_dim},); "
-            f"{env_id} has {obs_shape} and {act_shape}"
-        )
+    try:
+        model, cfg = load_skills_for(skills_dir, "maze", "coverage", probe, env_id, dev)
+    finally:
+        probe.close()
 
     prior_paths = rollout_prior_skills(model, env_id, episodes, steps, seed, latent_bound, dev)
     random_paths = rollout_random(env_id, episodes, steps, seed)

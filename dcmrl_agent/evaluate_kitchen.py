@@ -20,7 +20,6 @@ sets subtask by subtask.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 from collections.abc import Callable
@@ -30,12 +29,19 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from dcmrl_agent.checkpoint import CheckpointError, atomic_write_bytes, load_config_json
-from dcmrl_agent.evaluate import default_steps, episode_seeds, run_label
-from dcmrl_agent.nets import rsample
+from dcmrl_agent.checkpoint import atomic_write_bytes
+from dcmrl_agent.evaluate import (
+    default_steps,
+    episode_seeds,
+    load_skills_for,
+    prior_latents,
+    result_paths,
+    run_label,
+    save_png,
+    uniform_actions,
+)
 from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
-from dcmrl_agent.skills import STAGE as SKILL_STAGE
-from dcmrl_agent.skills import SkillModel, load_skill_model
+from dcmrl_agent.skills import SkillModel
 from dcmrl_agent.utils import resolve_device
 
 JSON_NAME = "subtasks.json"
@@ -113,15 +119,8 @@ def rollout_prior_skills(
     dev = torch.device(device)
     cfg = model.config
     env = SkillEnv(make_kitchen_env(env_id, steps), TorchSkillPolicy(model, dev), cfg.latent_dim, cfg.horizon, latent_bound)
-    gen = torch.Generator().manual_seed(seed)
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            mean, log_std = model.prior_dist(torch.as_tensor(obs, dtype=torch.float32, device=dev)[None])
-        return rsample(mean.cpu(), log_std.cpu(), gen)[0].numpy()
-
     try:
-        return _run_episodes(env, episode_seeds(seed, episodes), act)
+        return _run_episodes(env, episode_seeds(seed, episodes), prior_latents(model, dev, torch.Generator().manual_seed(seed)))
     finally:
         env.close()
 
@@ -129,10 +128,8 @@ def rollout_prior_skills(
 def rollout_random(env_id: str, episodes: int, steps: int, seed: int) -> list[list[str]]:
     """Episodes of uniform random actions in the env's action box (``numpy`` generator from ``seed``)."""
     env = make_kitchen_env(env_id, steps)
-    rng = np.random.default_rng([seed, 0xAC7])
-    low, high = np.asarray(env.action_space.low, dtype=np.float64), np.asarray(env.action_space.high, dtype=np.float64)
     try:
-        return _run_episodes(env, episode_seeds(seed, episodes), lambda _obs: rng.uniform(low, high).astype(np.float32))
+        return _run_episodes(env, episode_seeds(seed, episodes), uniform_actions(env.action_space, seed))
     finally:
         env.close()
 
@@ -157,11 +154,7 @@ def plot_subtasks(sets: dict[str, SubtaskStats], title: str, path: str | os.Path
     ax.set_title(title)
     ax.legend(loc="upper right")
     fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
-    plt.close(fig)
-    atomic_write_bytes(path, buffer.getvalue())
-    return os.fspath(path)
+    return save_png(fig, path)
 
 
 @dataclass(frozen=True)
@@ -197,29 +190,15 @@ def evaluate_kitchen_skills(
     """
     from dcmrl_envs.tasks import KITCHEN_SUBTASKS
 
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if steps < 0:
-        raise ValueError(f"steps must be >= 0 (0 = the env's time limit), got {steps}")
+    json_path, png_path = result_paths(out_dir, (JSON_NAME, PNG_NAME), episodes, steps, overwrite)
     out_dir = os.fspath(out_dir)
-    json_path, png_path = os.path.join(out_dir, JSON_NAME), os.path.join(out_dir, PNG_NAME)
-    if not overwrite and (os.path.exists(json_path) or os.path.exists(png_path)):
-        raise FileExistsError(f"{out_dir!r} already holds {JSON_NAME} / {PNG_NAME}; pass --overwrite or pick another --out")
     steps = steps or default_steps(env_id)
     dev = resolve_device(device)
-    record = load_config_json(skills_dir)
-    domain = record.get("config", {}).get("domain") if record.get("stage") == SKILL_STAGE else None
-    if domain != "kitchen":  # checked before loading: another domain's networks have other shapes
-        raise CheckpointError(f"{os.fspath(skills_dir)!r} holds {domain!r} skills; subtask completion needs kitchen skills")
-    model, cfg = load_skill_model(skills_dir, dev)
     probe = make_kitchen_env(env_id, steps)
-    obs_shape, act_shape = probe.observation_space.shape, probe.action_space.shape
-    probe.close()
-    if obs_shape != (cfg.obs_dim,) or act_shape != (cfg.action_dim,):
-        raise CheckpointError(
-            f"skills in {os.fspath(skills_dir)!r} take observations ({cfg.obs_dim},) and actions ({cfg.action_dim},); "
-            f"{env_id} has {obs_shape} and {act_shape}"
-        )
+    try:
+        model, cfg = load_skills_for(skills_dir, "kitchen", "subtask completion", probe, env_id, dev)
+    finally:
+        probe.close()
 
     subtasks = tuple(KITCHEN_SUBTASKS)
     prior = subtask_stats(rollout_prior_skills(model, env_id, episodes, steps, seed, latent_bound, dev), subtasks, steps)
