@@ -4,9 +4,9 @@ Both collect one full episode on each of the 10 tasks of ``DCMRLMaze-train10-v0`
 steps each: the goals are unreachable for an untrained policy, so every episode runs to the time
 limit) with the same skill policy (the quick preset's 4 x 128 closed-loop MLP) and the same
 high-level policy (the quick meta-training preset's residual Gaussian on the 6 x 128 skill prior,
-given a per-task context). ``batched`` is :func:`dcmrl_agent.collect.collect_episodes` (one forward
+given a per-task context). ``batched`` is :func:`dcmrl_agent.common.collect.collect_episodes` (one forward
 pass of each policy per step for all 10 envs); ``sequential`` is
-:func:`dcmrl_agent.collect.collect_sequential` (the same episodes one after the other, batch size
+:func:`dcmrl_agent.common.collect.collect_sequential` (the same episodes one after the other, batch size
 1). Rounds alternate the two; the table shows medians, per wall-clock second and per CPU second of
 this process. The networks are untrained (random weights): speed does not depend on them.
 
@@ -52,10 +52,11 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     import dcmrl_envs  # noqa: F401
-    from dcmrl_agent.collect import collect_episodes, collect_sequential
-    from dcmrl_agent.config import skill_preset
-    from dcmrl_agent.meta_train import MetaAgent, meta_preset
-    from dcmrl_agent.skills import SkillModel
+    from dcmrl_agent.common.collect import collect_episodes, collect_sequential
+    from dcmrl_agent.common.config import skill_preset
+    from dcmrl_agent.meta.agent import MetaAgent
+    from dcmrl_agent.meta.config import meta_preset
+    from dcmrl_agent.skills.model import SkillModel
 
     skill_cfg = skill_preset("quick", "maze")
     skills = SkillModel(skill_cfg).eval()

@@ -48,9 +48,9 @@ import torch
 
 
 def _filled_kl_sac(obs_dim: int, act_dim: int, batch: int, hidden: list[int], n: int, device: str, with_prior: bool):
-    from dcmrl_agent.config import SACConfig
-    from dcmrl_agent.nets import GaussianMLP
-    from dcmrl_agent.sac import KLSAC
+    from dcmrl_agent.common.config import SACConfig
+    from dcmrl_agent.common.nets import GaussianMLP
+    from dcmrl_agent.rl.sac import KLSAC
 
     prior = GaussianMLP(obs_dim, act_dim, [128] * 6).to(device) if with_prior else None
     cfg = SACConfig(hidden_sizes=tuple(hidden), batch_size=batch, buffer_size=n)

@@ -60,12 +60,12 @@ def preset_settings(kind: str, method: str, preset: str, domain: str) -> dict[st
     Part of the stage's config, hence of its key: a stage made with other preset values (a preset
     edited since) is never reused under the same name; it gets a new folder and runs again.
     """
-    from dcmrl_agent.config import baseline_preset, skill_preset, to_dict
+    from dcmrl_agent.common.config import baseline_preset, skill_preset, to_dict
 
     if kind == "skills":
         return to_dict(skill_preset(preset, domain))
     if kind == "meta":
-        from dcmrl_agent.meta_train import meta_preset
+        from dcmrl_agent.meta.config import meta_preset
 
         return to_dict(meta_preset(preset, domain))
     if method in META_METHODS:  # a meta method's trial: adaptation

@@ -3,7 +3,7 @@
 1. **Conditioning.** ``condition_episodes`` episodes on the target task with the meta-trained
    policy in *prior mode* (a fresh context ``c ~ N(0, I)`` per episode, as the prior-mode episodes
    that filled the encoder buffers during meta-training), all run in lockstep by
-   :func:`~dcmrl_agent.collect.collect_episodes`.
+   :func:`~dcmrl_agent.common.collect.collect_episodes`.
 2. **Task inference.** The encoder reads (up to ``posterior_transitions`` of) the conditioning
    transitions; the context is the mean of its (quantised, with a context GQ-VAE) Gaussian.
 3. **Fine-tuning.** With the context fixed, the high-level policy ``pi(z | s, c)``, its Q-functions
@@ -36,7 +36,7 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from dcmrl_agent.checkpoint import (
+from dcmrl_agent.common.checkpoint import (
     CHECKPOINT_NAME,
     atomic_write_bytes,
     check_same_run,
@@ -49,20 +49,17 @@ from dcmrl_agent.checkpoint import (
     set_torch_rng_state,
     torch_rng_state,
 )
-from dcmrl_agent.collect import EpisodeResult, collect_episodes
-from dcmrl_agent.config import DOMAINS, PRESETS, ConfigError, to_dict
-from dcmrl_agent.meta_train import (
-    MetaAgent,
-    actor_critic_losses,
-    domain_of_env,
-    episode_features,
-    gq_loss,
-    load_meta_agent,
-    make_env,
-)
-from dcmrl_agent.sac import ReplayBuffer, _fast_adam_kwargs
-from dcmrl_agent.utils import EPISODE_FIELDS as BASE_EPISODE_FIELDS
-from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, resolve_device
+from dcmrl_agent.common.collect import EpisodeResult, collect_episodes
+from dcmrl_agent.common.config import DOMAINS, PRESETS, ConfigError, to_dict
+from dcmrl_agent.common.envs import domain_of_env, make_env
+from dcmrl_agent.common.nets import fast_adam_kwargs
+from dcmrl_agent.common.utils import EPISODE_FIELDS as BASE_EPISODE_FIELDS
+from dcmrl_agent.common.utils import CSVLog, episode_fields, episode_row, resolve_device
+from dcmrl_agent.meta.actor_critic import actor_critic_losses
+from dcmrl_agent.meta.agent import MetaAgent, load_meta_agent
+from dcmrl_agent.meta.buffers import episode_features
+from dcmrl_agent.meta.gqvae import gq_loss
+from dcmrl_agent.rl.replay import ReplayBuffer
 
 STAGE = "adapt"
 EPISODE_FIELDS = (*BASE_EPISODE_FIELDS, "conditioning")
@@ -175,7 +172,7 @@ def adapt(
         ConfigError: ``env_id`` is of another domain than the meta-training run, or unknown.
         ValueError: ``task`` is out of range.
     """
-    from dcmrl_agent.wrappers import FixedTask
+    from dcmrl_agent.common.envs import FixedTask
 
     out_dir, meta_dir = os.fspath(out_dir), os.fspath(meta_dir)
     if config.checkpoint_every < 1:
@@ -269,7 +266,7 @@ def adapt(
     init_coef = config.init_kl_coef if config.init_kl_coef > 0 else float(agent.log_policy_post.detach().exp())
     log_alpha = torch.nn.Parameter(torch.tensor(float(np.log(init_coef)), device=dev))
     params = [p for m in trained for p in m.parameters()] + [log_alpha]
-    optimizer = torch.optim.Adam(params, lr=config.lr, betas=(0.9, 0.999), **_fast_adam_kwargs(dev))
+    optimizer = torch.optim.Adam(params, lr=config.lr, betas=(0.9, 0.999), **fast_adam_kwargs(dev))
     ctx_row = context.detach()[None]
     critic_params, target_params = list(agent.critic.parameters()), list(agent.critic_target.parameters())
     if state is not None:

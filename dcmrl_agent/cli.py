@@ -6,7 +6,7 @@ Subcommands::
     dcmrl baseline spirl --env ID --task K --skills DIR --episodes N --seed S --out DIR [--preset P] [--resume]
     dcmrl baseline sac   --env ID --task K --episodes N --seed S --out DIR [--preset P] [--resume]
     dcmrl evaluate skills --skills DIR [--env ID] --episodes N --seed S --out DIR [--steps T]   (maze coverage / kitchen subtasks)
-    dcmrl meta-train --env ID --skills DIR --preset P --seed S --out DIR [--resume] [switches]  (see meta_cli)
+    dcmrl meta-train --env ID --skills DIR --preset P --seed S --out DIR [--resume] [switches]
     dcmrl baseline simpl --env ID --skills DIR --preset P --seed S --out DIR [--resume]
     dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR [--resume]
 
@@ -38,6 +38,45 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _meta_args(p: argparse.ArgumentParser, switches: bool) -> None:
+    p.add_argument("--env", required=True, help="meta-training task family, e.g. DCMRLMaze-train10-v0")
+    p.add_argument("--skills", required=True, help="a pretrain-skills run directory of the same domain")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
+    p.add_argument("--epochs", type=int, default=None, help="meta-training epochs (default: the preset's)")
+    p.add_argument("--stop-after", type=int, default=None, help="stop (with a checkpoint) after this many epochs in total")
+    if switches:
+        p.add_argument("--no-contrastive", action="store_true", help="no contrastive task-context loss")
+        p.add_argument("--no-gqvae", action="store_true", help="no GQ-VAE on contexts and skills")
+        p.add_argument("--quantizer", choices=("gq", "vq"), default=None, help="Gaussian codes (gq, default) or plain vector codes (vq)")
+        p.add_argument("--context-codes", type=int, default=None, help="context codebook size (default 16; 0 = no GQ-VAE on the task context)")
+        p.add_argument("--skill-codes", type=int, default=None, help="skill codebook size (default 16; 0 = no GQ-VAE on the skill)")
+        p.add_argument(
+            "--execute-codes", action="store_true",
+            help="the critic, actor and collector use the matched codes (default: the encoders' own Gaussians, clustered by the GQ-VAEs)",
+        )  # fmt: skip
+    _add_common(p)
+
+
+def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
+    """Register ``meta-train``, ``adapt`` (on ``sub``) and ``simpl`` (on the ``baseline`` subparsers)."""
+    m = sub.add_parser("meta-train", help="DCMRL meta-training on a family of tasks (switches give the ablations and SiMPL)")
+    _meta_args(m, switches=True)
+    s = baseline_sub.add_parser("simpl", help="SiMPL meta-training: DCMRL's code path with contrastive contexts and GQ-VAEs off")
+    _meta_args(s, switches=False)
+    a = sub.add_parser("adapt", help="meta-testing: condition a meta-trained policy on a target task, then fine-tune it")
+    a.add_argument("--meta", required=True, help="a meta-train (or baseline simpl) run directory")
+    a.add_argument("--env", required=True, help="target env id, e.g. DCMRLMaze-target-v0")
+    a.add_argument("--task", type=int, required=True, help="task index within the env's family")
+    a.add_argument("--condition-episodes", type=int, default=None, help="conditioning episodes (default: the preset's, 20)")
+    a.add_argument("--episodes", type=int, default=None, help="fine-tuning episodes after conditioning (default: the preset's)")
+    a.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
+    _add_common(a)
+    a.set_defaults(preset=None)
+    for action in a._actions:
+        if action.dest == "preset":
+            action.help = "smoke, quick or paper (default: the meta-training run's preset)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``dcmrl`` (exposed for documentation and tests)."""
     parser = argparse.ArgumentParser(prog="dcmrl", description="DCMRL agents: skill pre-training, DCMRL meta-training and adaptation, and the baselines (SAC, SPiRL, SiMPL).")
@@ -62,9 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--task", type=int, required=True, help="task index within the env's family")
         q.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
         _add_common(q)
-    from dcmrl_agent import meta_cli
-
-    meta_cli.add_subcommands(sub, bsub, _add_common)
+    _add_meta_subcommands(sub, bsub)
 
     e = sub.add_parser("evaluate", help="evaluate pre-trained skills")
     esub = e.add_subparsers(dest="evaluate", required=True)
@@ -96,8 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ------------------------------------------------------------------------------ pretrain-skills
 def _pretrain(args: argparse.Namespace) -> int:
-    from dcmrl_agent.config import SkillConfig, load_config, skill_preset
-    from dcmrl_agent.skills import pretrain_skills
+    from dcmrl_agent.common.config import SkillConfig, load_config, skill_preset
+    from dcmrl_agent.skills.pretrain import pretrain_skills
 
     domain = args.domain or _domain_of(args.dataset)
     config = load_config(SkillConfig, args.config) if args.config else skill_preset(args.preset, domain)
@@ -113,169 +150,89 @@ def _pretrain(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------ baselines
-def _make_task_env(env_id: str, task: int, max_episode_steps: int) -> Any:
-    import gymnasium as gym
-
-    import dcmrl_envs  # noqa: F401  (registers the ids)
-    from dcmrl_agent.wrappers import FixedTask
-
-    kwargs = {"max_episode_steps": max_episode_steps} if max_episode_steps else {}
-    return FixedTask(gym.make(env_id, **kwargs), task)
-
-
 def _baseline_spirl(args: argparse.Namespace) -> int:
-    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
-    from dcmrl_agent.config import baseline_preset, to_dict
-    from dcmrl_agent.sac import KLSAC, LEARN_STATE_KEYS, Callback, learn
-    from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
-    from dcmrl_agent.skills import load_skill_model
-    from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, read_csv, resolve_device
+    from dcmrl_agent.baselines.spirl import run_spirl
 
-    config = baseline_preset(args.preset, _domain_of(args.env))
-    episodes = args.episodes if args.episodes is not None else config.episodes
-    if args.checkpoint_every < 1:
-        raise SystemExit(f"error: --checkpoint-every must be >= 1, got {args.checkpoint_every}")
-    device = resolve_device(args.device)
-    ckpt_path = os.path.join(args.out, CHECKPOINT_NAME)
-    has_run = _refuse_existing_run(args.out, args.resume)  # before the skills are loaded
-    model, skill_cfg = load_skill_model(args.skills, device)
-    record = {
-        "stage": "baseline-spirl", "env": args.env, "task": args.task, "skills": os.path.abspath(args.skills),
-        "episodes": episodes, "seed": args.seed, "config": to_dict(config),
-    }  # fmt: skip
-    _start_or_resume(args.out, record, has_run)
-    state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=device) if has_run and os.path.exists(ckpt_path) else None
-    low = _make_task_env(args.env, args.task, config.max_episode_steps)
-    env = SkillEnv(low, TorchSkillPolicy(model, device), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
-    agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.sac, prior=model.prior, device=device, seed=args.seed)
-    fields = episode_fields(args.env)
-    csv_path = os.path.join(args.out, "episodes.csv")
-    log = CSVLog(csv_path, fields, truncate_after=(int(state["episodes"]) if state else 0) - 1, key="episode")
-
-    class _Episodes(Callback):
-        def on_episode_end(self, agent: KLSAC, record: Any) -> None:
-            log.write(episode_row(fields, record.episode, record.env_steps, record.ret, record.success, record.info))
-
-    learn(
-        agent, env, episodes, seed=args.seed, callback=_Episodes(), state=state,
-        checkpoint=lambda s: save_checkpoint(ckpt_path, s), checkpoint_every=args.checkpoint_every,
+    r = run_spirl(
+        args.env, args.task, args.skills, args.out, episodes=args.episodes, preset=args.preset, seed=args.seed,
+        device=args.device, resume=args.resume, checkpoint_every=args.checkpoint_every,
     )  # fmt: skip
-    env.close()
-    rows = read_csv(csv_path)
-    successes = sum(r["success"] in ("1", "True", "true") for r in rows)
-    print(f"baseline spirl: {len(rows)} episodes, {rows[-1]['env_steps'] if rows else 0} env steps, "
-          f"{successes} successes; wrote {csv_path}")  # fmt: skip
+    print(f"baseline spirl: {r.episodes} episodes, {r.env_steps} env steps, {r.successes} successes; wrote {r.csv_path}")
     return 0
 
 
 def _baseline_sac(args: argparse.Namespace) -> int:
-    from stable_baselines3 import SAC
-    from stable_baselines3.common.callbacks import BaseCallback
+    from dcmrl_agent.baselines.sac import run_sac
 
-    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
-    from dcmrl_agent.config import baseline_preset, to_dict
-    from dcmrl_agent.sb3_state import SAC_STATE_KEYS, restore_sac_state, sac_state
-    from dcmrl_agent.utils import CSVLog, episode_fields, episode_row, resolve_device
-    from dcmrl_agent.wrappers import SeededResets
-
-    config = baseline_preset(args.preset, _domain_of(args.env))
-    episodes = args.episodes if args.episodes is not None else config.episodes
-    if args.checkpoint_every < 1:
-        raise SystemExit(f"error: --checkpoint-every must be >= 1, got {args.checkpoint_every}")
-    device = resolve_device(args.device)
-    record = {"stage": "baseline-sac", "env": args.env, "task": args.task, "episodes": episodes, "seed": args.seed, "config": to_dict(config)}
-    ckpt_path = os.path.join(args.out, CHECKPOINT_NAME)
-    has_run = _refuse_existing_run(args.out, args.resume)
-    _start_or_resume(args.out, record, has_run)
-    state = load_checkpoint(ckpt_path, SAC_STATE_KEYS, map_location="cpu") if has_run and os.path.exists(ckpt_path) else None
-    done_before = int(state["callback"]["done"]) if state is not None else 0
-    fields = episode_fields(args.env)
-    csv_path = os.path.join(args.out, "episodes.csv")
-    log = CSVLog(csv_path, fields, truncate_after=done_before - 1, key="episode")
-    if done_before >= episodes:
-        print(f"baseline sac: {args.out} already finished its {episodes} episodes")
-        return 0
-    seeded = SeededResets(_make_task_env(args.env, args.task, config.max_episode_steps), args.seed)
-    limit = seeded.spec.max_episode_steps if seeded.spec is not None and seeded.spec.max_episode_steps else 2000
-    c = config.sac
-    model = SAC(
-        "MlpPolicy",
-        seeded,
-        learning_rate=c.lr,
-        buffer_size=c.buffer_size,
-        learning_starts=c.learning_starts,
-        batch_size=c.batch_size,
-        tau=c.tau,
-        gamma=c.gamma,
-        gradient_steps=c.gradient_steps,
-        policy_kwargs={"net_arch": list(c.hidden_sizes)},
-        device=device,
-        seed=args.seed,
-        verbose=0,
-    )
-    if state is not None:
-        restore_sac_state(model, seeded, state)
-
-    class _Episodes(BaseCallback):
-        """One episodes.csv row per finished episode, a checkpoint every ``--checkpoint-every``; stops after ``episodes``."""
-
-        def __init__(self, done: int, ret: float) -> None:
-            super().__init__()
-            self.done, self.ret, self.pending = done, ret, False
-
-        def _on_rollout_start(self) -> None:  # between two env steps: a consistent state
-            if self.pending:
-                save_checkpoint(ckpt_path, sac_state(self.model, seeded, {"done": self.done, "ret": self.ret}))
-                self.pending = False
-
-        def _on_step(self) -> bool:
-            self.ret += float(self.locals["rewards"][0])
-            if self.locals["dones"][0]:
-                info = self.locals["infos"][0]
-                success = bool(info.get("is_success", info.get("success", False)))
-                log.write(episode_row(fields, self.done, self.num_timesteps, self.ret, success, info))
-                self.done += 1
-                self.ret = 0.0
-                self.pending = self.done % args.checkpoint_every == 0
-            return self.done < episodes
-
-    callback = _Episodes(done_before, float(state["callback"]["ret"]) if state is not None else 0.0)
-    model.learn(total_timesteps=(episodes - done_before) * limit, callback=callback, reset_num_timesteps=state is None)
-    # finished: what a resumed run needs to see (the state itself is not continued from)
-    save_checkpoint(ckpt_path, sac_state(model, seeded, {"done": callback.done, "ret": 0.0}))
-    tmp = os.path.join(args.out, ".sb3_sac.tmp.zip")
-    model.save(tmp)  # SB3's own format (for SAC.load), written then renamed
-    os.replace(tmp, os.path.join(args.out, "sb3_sac.zip"))
-    model.env.close()
-    print(f"baseline sac: {callback.done} episodes, {model.num_timesteps} env steps; wrote {csv_path}")
+    r = run_sac(
+        args.env, args.task, args.out, episodes=args.episodes, preset=args.preset, seed=args.seed,
+        device=args.device, resume=args.resume, checkpoint_every=args.checkpoint_every,
+    )  # fmt: skip
+    if r.already_done:
+        print(f"baseline sac: {args.out} already finished its {r.episodes} episodes")
+    else:
+        print(f"baseline sac: {r.episodes} episodes, {r.env_steps} env steps; wrote {r.csv_path}")
     return 0
 
 
-def _refuse_existing_run(out: str, resume: bool) -> bool:
-    """:func:`~dcmrl_agent.checkpoint.refuse_existing_run`, exiting with its message (the baselines' behaviour)."""
-    from dcmrl_agent.checkpoint import refuse_existing_run
+# ---------------------------------------------------------------------- meta-train, simpl, adapt
+def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
+    from dcmrl_agent.common.envs import domain_of_env
+    from dcmrl_agent.meta.config import meta_preset, with_switches
+    from dcmrl_agent.meta.train import meta_train
 
-    try:
-        return refuse_existing_run(out, resume)
-    except FileExistsError as err:
-        raise SystemExit(f"error: {err}") from err
+    config = meta_preset(args.preset, domain_of_env(args.env))
+    if simpl:
+        config = with_switches(config, contrastive=False, gqvae=False, epochs=args.epochs)
+    else:
+        config = with_switches(
+            config,
+            contrastive=False if args.no_contrastive else None,
+            gqvae=False if args.no_gqvae else None,
+            quantizer=args.quantizer,
+            context_codes=args.context_codes,
+            skill_codes=args.skill_codes,
+            epochs=args.epochs,
+            execute_codes=True if args.execute_codes else None,
+        )
+    result = meta_train(
+        config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,
+        max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset,
+    )  # fmt: skip
+    row = result.last_row
+    print(
+        f"{'baseline simpl' if simpl else 'meta-train'} ({config.method}): {result.epoch}/{result.total_epochs} epochs in "
+        f"{result.out_dir}; last epoch training-task success {row.get('train_success', float('nan')):.2f}, "
+        f"return {row.get('train_return', float('nan')):.2f}"
+    )
+    return 0
 
 
-def _start_or_resume(out: str, record: dict[str, Any], has_run: bool) -> None:
-    """Check a run being resumed against ``record`` (``config.json``), then write ``config.json``."""
-    from dcmrl_agent.checkpoint import check_same_run, save_config_json
+def _adapt(args: argparse.Namespace) -> int:
 
-    if has_run:
-        check_same_run(out, record)
-    os.makedirs(out, exist_ok=True)
-    save_config_json(out, record)
+    from dcmrl_agent.adapt import adapt, adapt_config_from
+    from dcmrl_agent.common.checkpoint import load_config_json
+    from dcmrl_agent.common.envs import domain_of_env
+
+    preset = args.preset or load_config_json(args.meta).get("preset") or "quick"
+    config = adapt_config_from(preset, domain_of_env(args.env), args.condition_episodes, args.episodes)
+    result = adapt(
+        config, args.meta, args.env, args.task, args.out, seed=args.seed, device=args.device,
+        progress_bar=not args.no_progress, resume=args.resume,
+    )  # fmt: skip
+    print(
+        f"adapt: task {args.task}, {result.episodes} episodes ({config.condition_episodes} conditioning); success "
+        f"{result.condition_success:.2f} while conditioning, {result.finetune_success:.2f} while fine-tuning; "
+        f"wrote {os.path.join(result.out_dir, 'episodes.csv')}"
+    )
+    return 0
 
 
 # ------------------------------------------------------------------------------------- evaluate
 def _evaluate_skills(args: argparse.Namespace) -> int:
-    from dcmrl_agent.checkpoint import load_config_json
-    from dcmrl_agent.evaluate import evaluate_skills
-    from dcmrl_agent.skills import STAGE as SKILL_STAGE
+    from dcmrl_agent.common.checkpoint import load_config_json
+    from dcmrl_agent.skills.evaluate import evaluate_skills
+    from dcmrl_agent.skills.model import STAGE as SKILL_STAGE
 
     record = load_config_json(args.skills)
     if record.get("stage") == SKILL_STAGE and record.get("config", {}).get("domain") == "kitchen":
@@ -294,7 +251,7 @@ def _evaluate_skills(args: argparse.Namespace) -> int:
 
 
 def _evaluate_kitchen_skills(args: argparse.Namespace) -> int:
-    from dcmrl_agent.evaluate_kitchen import evaluate_kitchen_skills
+    from dcmrl_agent.skills.evaluate_kitchen import evaluate_kitchen_skills
 
     result = evaluate_kitchen_skills(
         args.skills, args.env or "DCMRLKitchen-train-v0", args.out, episodes=args.episodes, seed=args.seed,
@@ -316,14 +273,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    from dcmrl_agent import meta_cli
-    from dcmrl_agent.checkpoint import CheckpointError
-    from dcmrl_agent.config import ConfigError
-    from dcmrl_agent.skills import DatasetError
+    from dcmrl_agent.common.checkpoint import CheckpointError
+    from dcmrl_agent.common.config import ConfigError
+    from dcmrl_agent.skills.data import DatasetError
 
     try:
-        if meta_cli.handles(args):
-            return meta_cli.run(args)
+        if args.command == "meta-train" or (args.command == "baseline" and args.baseline == "simpl"):
+            return _meta_train(args, simpl=args.command == "baseline")
+        if args.command == "adapt":
+            return _adapt(args)
         if args.command == "pretrain-skills":
             return _pretrain(args)
         if args.command == "baseline" and args.baseline == "spirl":

@@ -256,7 +256,7 @@ def test_interrupted_trials_resume_from_their_checkpoints(tmp_path, monkeypatch)
 def test_editing_a_preset_reruns_what_it_affects(monkeypatch):
     import dataclasses
 
-    import dcmrl_agent.config as config_mod
+    import dcmrl_agent.common.config as config_mod
 
     suite = parse_suite(SMALL)
     before = {s.dir for s in plan(suite)}

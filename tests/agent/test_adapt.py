@@ -10,19 +10,19 @@ import pytest
 import torch
 
 from dcmrl_agent.adapt import EPISODE_FIELDS, adapt_preset
-from dcmrl_agent.checkpoint import CHECKPOINT_NAME
 from dcmrl_agent.cli import main
-from dcmrl_agent.config import skill_preset, to_dict
-from dcmrl_agent.utils import read_csv
+from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME
+from dcmrl_agent.common.config import skill_preset, to_dict
+from dcmrl_agent.common.utils import read_csv
 
 ENV = "DCMRLMaze-train10-v0"
 
 
 @pytest.fixture
 def meta_run(tmp_path):
-    from dcmrl_agent.checkpoint import save_checkpoint, save_config_json
-    from dcmrl_agent.nets import init_params_
-    from dcmrl_agent.skills import STAGE, SkillModel
+    from dcmrl_agent.common.checkpoint import save_checkpoint, save_config_json
+    from dcmrl_agent.common.nets import init_params_
+    from dcmrl_agent.skills.model import STAGE, SkillModel
 
     skills = tmp_path / "skills"
     os.makedirs(skills)
@@ -83,7 +83,7 @@ def test_adapt_presets():
 def test_interrupted_adaptation_resumes_to_the_same_episodes(meta_run, tmp_path, monkeypatch):
     """Kill the run after a checkpoint; --resume redoes the lost episodes exactly as an unbroken run."""
     import dcmrl_agent.adapt as adapt_mod
-    from dcmrl_agent.checkpoint import load_checkpoint
+    from dcmrl_agent.common.checkpoint import load_checkpoint
 
     common = ("--condition-episodes", "2", "--episodes", "5")
     import dataclasses

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from dcmrl_agent.checkpoint import (
+from dcmrl_agent.common.checkpoint import (
     CheckpointError,
     load_checkpoint,
     load_config_json,

@@ -3,7 +3,7 @@ import json
 import pytest
 
 from dcmrl_agent.cli import build_parser, main
-from dcmrl_agent.utils import read_csv
+from dcmrl_agent.common.utils import read_csv
 
 
 def test_help_lists_the_subcommands(capsys):
@@ -35,8 +35,8 @@ def test_pretrain_then_spirl_baseline(tiny_dataset, tmp_path, capsys):
 def test_interrupted_spirl_baseline_resumes_to_the_same_episodes(tiny_dataset, tmp_path, monkeypatch, capsys):
     import torch
 
-    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint
-    from dcmrl_agent.skill_env import SkillEnv
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_checkpoint
+    from dcmrl_agent.skills.skill_env import SkillEnv
 
     skills = tmp_path / "skills"
     assert main(["pretrain-skills", "--dataset", tiny_dataset, "--preset", "smoke", "--out", str(skills), "--device", "cpu",
@@ -60,8 +60,8 @@ def test_interrupted_spirl_baseline_resumes_to_the_same_episodes(tiny_dataset, t
     with pytest.raises(KeyboardInterrupt):
         spirl(tmp_path / "broken")
     assert len(read_csv(tmp_path / "broken" / "episodes.csv")) == 3
-    with pytest.raises(SystemExit, match="--resume"):
-        spirl(tmp_path / "broken")
+    assert spirl(tmp_path / "broken") == 2  # refused: one line naming --resume
+    assert "--resume" in capsys.readouterr().err
     resets.clear()
     monkeypatch.setattr(SkillEnv, "reset", lambda self, **kw: (resets.append(1), real(self, **kw))[1])
     assert spirl(tmp_path / "broken", "--resume") == 0
@@ -93,8 +93,8 @@ def test_interrupted_sac_baseline_resumes_to_the_same_episodes(tmp_path, monkeyp
     """SB3 SAC killed after a checkpoint; --resume gives the rows and networks of an unbroken run."""
     import torch
 
-    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint
-    from dcmrl_agent.wrappers import SeededResets
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_checkpoint
+    from dcmrl_agent.common.envs import SeededResets
 
     def sac(out, *extra):
         return main(["baseline", "sac", "--env", "DCMRLMaze-target-v0", "--task", "0", "--episodes", "5", "--preset", "smoke",
@@ -115,8 +115,8 @@ def test_interrupted_sac_baseline_resumes_to_the_same_episodes(tmp_path, monkeyp
     assert len(read_csv(tmp_path / "broken" / "episodes.csv")) == 2  # episode 3 ended but was never written
     resets.clear()
     monkeypatch.setattr(SeededResets, "reset", lambda self, **kw: (resets.append(1), real(self, **kw))[1])
-    with pytest.raises(SystemExit, match="--resume"):
-        sac(tmp_path / "broken")
+    assert sac(tmp_path / "broken") == 2  # refused: one line naming --resume
+    assert "--resume" in capsys.readouterr().err
     assert sac(tmp_path / "broken", "--resume") == 0
     assert len(resets) == 4  # put back after episode 2's reset, then the resets after episodes 3, 4 and 5
     assert read_csv(tmp_path / "broken" / "episodes.csv") == read_csv(tmp_path / "full" / "episodes.csv")
@@ -128,7 +128,7 @@ def test_interrupted_sac_baseline_resumes_to_the_same_episodes(tmp_path, monkeyp
 
 
 def test_episode_fields_and_subtasks():
-    from dcmrl_agent.utils import episode_fields, subtasks_of
+    from dcmrl_agent.common.utils import episode_fields, subtasks_of
 
     assert episode_fields("DCMRLMaze-target-v0") == ("episode", "env_steps", "return", "success")
     assert episode_fields("DCMRLKitchen-target-v0", ("conditioning",))[-2:] == ("subtasks", "conditioning")

@@ -10,8 +10,8 @@ import pytest
 import torch
 
 import dcmrl_envs  # noqa: F401
-from dcmrl_agent.collect import collect_episodes, collect_sequential, fast_step_target
-from dcmrl_agent.nets import GaussianMLP, init_params_, mlp
+from dcmrl_agent.common.collect import collect_episodes, collect_sequential, fast_step_target
+from dcmrl_agent.common.nets import GaussianMLP, init_params_, mlp
 
 H = 5
 
@@ -78,7 +78,7 @@ def test_max_steps_and_wrappers():
     env = gym.make("DCMRLMaze-train10-v0")
     inner, limit = fast_step_target(env)
     assert inner is env.unwrapped and limit == 2000
-    from dcmrl_agent.wrappers import FixedTask
+    from dcmrl_agent.common.envs import FixedTask
 
     wrapped = FixedTask(gym.make("DCMRLMaze-train10-v0"), 2)
     assert fast_step_target(wrapped) == (wrapped, 0)  # an unknown wrapper: step through it

@@ -2,7 +2,7 @@ import dataclasses
 
 import pytest
 
-from dcmrl_agent.config import (
+from dcmrl_agent.common.config import (
     DOMAINS,
     PRESETS,
     BaselineConfig,

@@ -6,13 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from dcmrl_agent.contrastive import (
-    TwoStageSampler,
-    cosine_triplet_loss,
-    gather_transitions,
-    sample_triplets,
-)
-from dcmrl_agent.encoder import TaskEncoder
+from dcmrl_agent.meta.contrastive import TwoStageSampler, cosine_triplet_loss, gather_transitions, sample_triplets
+from dcmrl_agent.meta.encoder import TaskEncoder
 
 
 # ------------------------------------------------------------------------------------ triplet loss

@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from dcmrl_agent.encoder import ISAB, TaskEncoder, feature_dim, transition_features
+from dcmrl_agent.meta.encoder import ISAB, TaskEncoder, feature_dim, transition_features
 
 
 def _encoder(feat: int = 7, context: int = 5, hidden: int = 16, **kw) -> TaskEncoder:

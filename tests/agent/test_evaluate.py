@@ -3,9 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from dcmrl_agent.checkpoint import CheckpointError
 from dcmrl_agent.cli import main
-from dcmrl_agent.evaluate import coverage_stats, episode_seeds, rollout_random, visit_counts
+from dcmrl_agent.common.checkpoint import CheckpointError
+from dcmrl_agent.skills.evaluate import coverage_stats, episode_seeds, rollout_random, visit_counts
 
 LAYOUT = np.array(
     [
@@ -68,7 +68,7 @@ def test_evaluate_skills_command(tiny_dataset, tmp_path, capsys):
     (skills / "config.json").write_text(json.dumps(config))
     assert main([*args[:-1], str(tmp_path / "cov2")]) == 2  # "kitchen skills" are evaluated in a kitchen env only
     assert "not a dcmrl kitchen env" in capsys.readouterr().err and not (tmp_path / "cov2").exists()
-    from dcmrl_agent.evaluate import evaluate_skills
+    from dcmrl_agent.skills.evaluate import evaluate_skills
 
     with pytest.raises(CheckpointError, match="maze skills"):
         evaluate_skills(skills, "DCMRLMaze-train-v0", tmp_path / "cov3", episodes=1, steps=10)
@@ -81,7 +81,7 @@ def test_evaluate_needs_a_skill_run(tmp_path, capsys):
 
 # ------------------------------------------------------------------------------------------ kitchen
 def test_subtask_stats_count_each_subtask_once_per_episode():
-    from dcmrl_agent.evaluate_kitchen import subtask_stats
+    from dcmrl_agent.skills.evaluate_kitchen import subtask_stats
 
     names = ("microwave", "kettle", "light switch")
     stats = subtask_stats([["kettle", "microwave"], [], ["kettle"]], names, steps=280)
@@ -96,10 +96,10 @@ def test_subtask_stats_count_each_subtask_once_per_episode():
 def kitchen_skills(tmp_path):
     import torch
 
-    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
-    from dcmrl_agent.config import skill_preset, to_dict
-    from dcmrl_agent.nets import init_params_
-    from dcmrl_agent.skills import STAGE, SkillModel
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
+    from dcmrl_agent.common.config import skill_preset, to_dict
+    from dcmrl_agent.common.nets import init_params_
+    from dcmrl_agent.skills.model import STAGE, SkillModel
 
     out = tmp_path / "kitchen-skills"
     out.mkdir()

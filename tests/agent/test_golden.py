@@ -25,15 +25,15 @@ TIME_COLUMNS = {"time_s", "wall_s", "seconds"}
 
 
 def _write_skills(out: Path) -> str:
-    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
-    from dcmrl_agent.config import skill_preset, to_dict
-    from dcmrl_agent.nets import init_params_
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
+    from dcmrl_agent.common.config import skill_preset, to_dict
+    from dcmrl_agent.common.nets import init_params_
 
     try:  # the package layout changed; the skill model's numbers did not
         from dcmrl_agent.skills.model import SkillModel
         from dcmrl_agent.skills.pretrain import STAGE
     except ImportError:  # pragma: no cover - the flat layout before
-        from dcmrl_agent.skills import STAGE, SkillModel
+        from dcmrl_agent.skills.model import STAGE, SkillModel
 
     os.makedirs(out, exist_ok=True)
     cfg = skill_preset("smoke", "maze")
@@ -69,7 +69,7 @@ def run_stages(root: Path) -> dict[str, Path]:
 
 def _agent_digest(root: Path, runs: list[str]) -> Path:
     """Per run and parameter tensor of the final agent: its sum and its sum of squares."""
-    from dcmrl_agent.checkpoint import CHECKPOINT_NAME, load_checkpoint
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_checkpoint
 
     path = root / "agents.csv"
     with open(path, "w", newline="") as f:

@@ -7,8 +7,8 @@ import math
 import pytest
 import torch
 
-from dcmrl_agent.gqvae import GQVAE, GaussianCodebook, codebook_usage
-from dcmrl_agent.nets import GaussianMLP, init_params_
+from dcmrl_agent.common.nets import GaussianMLP, init_params_
+from dcmrl_agent.meta.gqvae import GQVAE, GaussianCodebook, codebook_usage
 
 
 def _set_codes(codebook: GaussianCodebook, means, scales=None) -> None:

@@ -8,20 +8,23 @@ import os
 import pytest
 import torch
 
-from dcmrl_agent.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint, save_checkpoint, save_config_json
 from dcmrl_agent.cli import main
-from dcmrl_agent.config import skill_preset, to_dict
-from dcmrl_agent.meta_train import (
-    MetaAgent,
-    UpdateBatch,
-    meta_losses,
-    meta_preset,
-    progress_fields,
-    reconstruction_target,
+from dcmrl_agent.common.checkpoint import (
+    CHECKPOINT_NAME,
+    CheckpointError,
+    load_checkpoint,
+    save_checkpoint,
+    save_config_json,
 )
-from dcmrl_agent.nets import init_params_
-from dcmrl_agent.skills import STAGE, SkillModel
-from dcmrl_agent.utils import read_csv
+from dcmrl_agent.common.config import skill_preset, to_dict
+from dcmrl_agent.common.nets import init_params_
+from dcmrl_agent.common.utils import read_csv
+from dcmrl_agent.meta.agent import MetaAgent
+from dcmrl_agent.meta.config import meta_preset
+from dcmrl_agent.meta.gqvae import reconstruction_target
+from dcmrl_agent.meta.losses import UpdateBatch, meta_losses
+from dcmrl_agent.meta.train import progress_fields
+from dcmrl_agent.skills.model import STAGE, SkillModel
 
 ENV = "DCMRLMaze-train10-v0"
 
@@ -116,7 +119,7 @@ def test_a_zero_codebook_size_switches_that_gq_vae_off(skills, tmp_path):
 def test_runs_of_an_older_dcmrl_are_refused_clearly(skills, tmp_path):
     import json
 
-    from dcmrl_agent.meta_train import load_meta_agent
+    from dcmrl_agent.meta.agent import load_meta_agent
 
     out = tmp_path / "old"
     assert meta(skills, out, "--epochs", "1") == 0
@@ -176,7 +179,7 @@ def _batch(agent, T=3, B=5, seed=1):
 
 
 def test_dead_codes_restart_onto_encoder_outputs_and_used_codes_stay():
-    from dcmrl_agent.meta_train import _restart_codes
+    from dcmrl_agent.meta.train import _restart_codes
 
     agent = _agent()
     batch = _batch(agent)
@@ -245,7 +248,7 @@ def test_gradients_go_where_they_should():
 
     # the actor loss alone does not train the critic or the encoder
     agent.zero_grad(set_to_none=True)
-    from dcmrl_agent.meta_train import actor_critic_losses
+    from dcmrl_agent.meta.actor_critic import actor_critic_losses
 
     ctx = r(T, cfg.context_dim).requires_grad_(True)
     out = actor_critic_losses(agent, batch.obs, batch.skills, batch.rewards, batch.next_obs, batch.terminated, ctx,

@@ -4,7 +4,7 @@ import pytest
 import torch
 from torch.distributions import kl_divergence
 
-from dcmrl_agent.nets import (
+from dcmrl_agent.common.nets import (
     EnsembleMLP,
     GaussianHead,
     GaussianMLP,

@@ -6,9 +6,10 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from dcmrl_agent.config import SACConfig, sac_preset
-from dcmrl_agent.nets import GaussianMLP, init_params_
-from dcmrl_agent.sac import KLSAC, Callback, ReplayBuffer, learn
+from dcmrl_agent.common.config import SACConfig, sac_preset
+from dcmrl_agent.common.nets import GaussianMLP, init_params_
+from dcmrl_agent.rl.replay import ReplayBuffer
+from dcmrl_agent.rl.sac import KLSAC, Callback, learn
 
 CFG = dataclasses.replace(sac_preset("smoke"), hidden_sizes=(32, 32), batch_size=32)
 
@@ -72,7 +73,7 @@ def test_one_backward_gives_each_network_only_its_own_gradient():
     c = agent.config
     with torch.no_grad():
         nm, nls = agent.actor(batch.next_obs)
-        from dcmrl_agent.nets import kl_diag_gaussians, rsample
+        from dcmrl_agent.common.nets import kl_diag_gaussians, rsample
 
         nz = rsample(nm, nls, agent.generator)
         nkl = kl_diag_gaussians(nm, nls, torch.zeros_like(nm), torch.zeros_like(nm))[:, None].clamp(max=c.kl_clip)

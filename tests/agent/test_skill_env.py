@@ -6,10 +6,10 @@ import pytest
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
-from dcmrl_agent.config import skill_preset
-from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
-from dcmrl_agent.skills import SkillModel
-from dcmrl_agent.wrappers import FixedTask
+from dcmrl_agent.common.config import skill_preset
+from dcmrl_agent.common.envs import FixedTask
+from dcmrl_agent.skills.model import SkillModel
+from dcmrl_agent.skills.skill_env import SkillEnv, TorchSkillPolicy
 
 
 class _Counter(gym.Env):

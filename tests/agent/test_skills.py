@@ -6,19 +6,12 @@ import pytest
 import torch
 from conftest import write_maze_dataset
 
-from dcmrl_agent.checkpoint import CheckpointError
-from dcmrl_agent.config import skill_preset
-from dcmrl_agent.skills import (
-    ChunkSampler,
-    DatasetError,
-    Episodes,
-    SkillModel,
-    load_episodes,
-    load_skill_model,
-    pretrain_skills,
-    split_episodes,
-)
-from dcmrl_agent.utils import read_csv
+from dcmrl_agent.common.checkpoint import CheckpointError
+from dcmrl_agent.common.config import skill_preset
+from dcmrl_agent.common.utils import read_csv
+from dcmrl_agent.skills.data import ChunkSampler, DatasetError, Episodes, load_episodes, split_episodes
+from dcmrl_agent.skills.model import SkillModel, load_skill_model
+from dcmrl_agent.skills.pretrain import pretrain_skills
 
 SMOKE = skill_preset("smoke")
 

@@ -6,7 +6,7 @@ truncated), returns the summed reward, and the ``info`` of the last low-level st
 ``info["low_level_steps"]`` (steps run in this high-level step) added. The observation is the
 low-level observation after the last step, so it is the ``s_0`` of the next skill.
 
-Any RL library that speaks Gymnasium can learn on it (SB3, CleanRL, :mod:`dcmrl_agent.sac`).
+Any RL library that speaks Gymnasium can learn on it (SB3, CleanRL, :mod:`dcmrl_agent.rl.sac`).
 """
 
 from __future__ import annotations

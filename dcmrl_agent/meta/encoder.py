@@ -10,7 +10,7 @@ Building blocks follow Lee et al. (2019), "Set Transformer":
   permutation *invariant* over the set.
 
 :class:`TaskEncoder` = a linear input projection, ``num_layers`` ISAB (or SAB) blocks, PMA, and a
-:class:`~dcmrl_agent.nets.GaussianHead`. Input ``(..., n, feat)`` (usually ``(n_tasks, n_transitions,
+:class:`~dcmrl_agent.common.nets.GaussianHead`. Input ``(..., n, feat)`` (usually ``(n_tasks, n_transitions,
 feat)``; the set size ``n`` may differ from call to call), an optional boolean ``mask`` ``(..., n)``
 (``True`` = a real transition, ``False`` = padding; every set needs at least one real element),
 output ``(mean, log_std)`` of shape ``(..., context_dim)``. Padded elements are ignored exactly: the
@@ -30,7 +30,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch.distributions import Independent
 
-from dcmrl_agent.nets import GaussianHead, diag_gaussian, init_params_, kl_to_standard_normal, mlp
+from dcmrl_agent.common.nets import GaussianHead, diag_gaussian, init_params_, kl_to_standard_normal, mlp
 
 Block = Literal["isab", "sab"]
 
@@ -191,7 +191,7 @@ class TaskEncoder(nn.Module):
         self.reset_parameters(generator if generator is not None else torch.Generator().manual_seed(0))
 
     def reset_parameters(self, generator: torch.Generator) -> None:
-        """Re-draw every parameter from ``generator`` (linear layers as in :func:`~dcmrl_agent.nets.init_params_`,
+        """Re-draw every parameter from ``generator`` (linear layers as in :func:`~dcmrl_agent.common.nets.init_params_`,
         inducing points and the pooling seed Xavier-uniform; layer norms to 1 / 0)."""
         init_params_(self, generator)
         for sub in self.modules():

@@ -1,13 +1,13 @@
 """Evidence that pre-trained kitchen skills are real: the subtasks prior-driven skills complete vs random actions.
 
 :func:`evaluate_kitchen_skills` is the kitchen's counterpart of the maze coverage check
-(:mod:`dcmrl_agent.evaluate`). It rolls out ``episodes`` episodes of ``steps`` low-level steps in a
+(:mod:`dcmrl_agent.skills.evaluate`). It rolls out ``episodes`` episodes of ``steps`` low-level steps in a
 kitchen env, twice from the same starts (episode ``i`` of both sets resets the env with the same
 seed):
 
 * **prior skills**: at every high-level step a latent ``z ~ p(z | s)`` is drawn from the learned
   skill prior and run for ``horizon`` low-level steps by the closed-loop skill policy, through
-  :class:`~dcmrl_agent.skill_env.SkillEnv`;
+  :class:`~dcmrl_agent.skills.skill_env.SkillEnv`;
 * **random**: uniform random actions in ``[-1, 1]^9``, one per low-level step.
 
 For each of the seven subtasks it counts the episodes in which FrankaKitchen reports the subtask
@@ -29,8 +29,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from dcmrl_agent.checkpoint import atomic_write_bytes
-from dcmrl_agent.evaluate import (
+from dcmrl_agent.common.checkpoint import atomic_write_bytes
+from dcmrl_agent.common.utils import resolve_device
+from dcmrl_agent.skills.evaluate import (
     default_steps,
     episode_seeds,
     load_skills_for,
@@ -40,9 +41,8 @@ from dcmrl_agent.evaluate import (
     save_png,
     uniform_actions,
 )
-from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
-from dcmrl_agent.skills import SkillModel
-from dcmrl_agent.utils import resolve_device
+from dcmrl_agent.skills.model import SkillModel
+from dcmrl_agent.skills.skill_env import SkillEnv, TorchSkillPolicy
 
 JSON_NAME = "subtasks.json"
 PNG_NAME = "subtasks.png"
@@ -180,7 +180,7 @@ def evaluate_kitchen_skills(
 ) -> KitchenSkillEvaluation:
     """Roll out prior-driven skills and random actions in ``env_id``; write ``subtasks.json`` and ``subtasks.png``.
 
-    Arguments as :func:`dcmrl_agent.evaluate.evaluate_skills`, with kitchen skills and a kitchen env.
+    Arguments as :func:`dcmrl_agent.skills.evaluate.evaluate_skills`, with kitchen skills and a kitchen env.
 
     Raises:
         FileExistsError: ``out_dir`` already holds results and ``overwrite`` is False.

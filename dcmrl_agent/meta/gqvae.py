@@ -17,7 +17,7 @@ decoder. The loss, for one input, is
 
 Conventions
 -----------
-* A Gaussian is a ``(mean, log_std)`` pair of shape ``(..., d)``, as in :mod:`dcmrl_agent.nets`.
+* A Gaussian is a ``(mean, log_std)`` pair of shape ``(..., d)``, as in :mod:`dcmrl_agent.common.nets`.
   Matching and the two codebook terms use the *scale* ``exp(log_std)``, as in the paper: ``O`` is the
   concatenation ``(mean, scale)`` of length ``2d`` and distances are Euclidean on it. The
   straight-through estimator works on ``(mean, log_std)`` (value of the code, gradient 1 to the
@@ -48,7 +48,7 @@ from typing import Literal, Optional
 import torch
 from torch import nn
 
-from dcmrl_agent.nets import init_params_, mlp, rsample
+from dcmrl_agent.common.nets import init_params_, mlp, rsample
 
 Quantizer = Literal["gq", "vq"]
 QUANTIZERS: tuple[str, ...] = ("gq", "vq")
@@ -388,3 +388,24 @@ class GQVAE(nn.Module):
     def usage(self, indices: torch.Tensor) -> CodebookUsage:
         """:func:`codebook_usage` of ``indices`` for this codebook."""
         return codebook_usage(indices, self.num_codes)
+
+def reconstruction_target(x: torch.Tensor, reference: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """What a GQ-VAE decoder reconstructs from ``x`` ``(..., D)``: ``x`` standardised per feature
+    with the statistics of ``reference`` (``(..., D)``, default ``x``; detached) and divided by
+    ``sqrt(D)``, so the summed squared error is a mean over features of order one whatever the raw
+    scale (maze positions reach 20).
+
+    Why: the reconstruction gradient reaches the encoder straight through the quantiser, and only
+    the commitment term pulls the encoder back toward its code, so the encoder settles where the two
+    balance, at a distance that grows with the reconstruction error's scale. On raw features
+    (errors in the hundreds) the encoders ran far from their codes (encoder KL above 200).
+    """
+    x = x.detach()
+    flat = (x if reference is None else reference.detach()).reshape(-1, x.shape[-1])
+    std = flat.std(0, unbiased=False).clamp(min=1e-3) if flat.shape[0] > 1 else torch.ones_like(flat[0])
+    return (x - flat.mean(0)) / (std * math.sqrt(x.shape[-1]))
+
+
+def gq_loss(losses: dict[str, torch.Tensor], weight: float, commitment_weight: float, mu: float) -> torch.Tensor:
+    """A GQ-VAE's share of the total: ``weight * (mu * codebook + reconstruction) + commitment_weight * commitment``."""
+    return weight * (mu * losses["codebook"] + losses["reconstruction"]) + commitment_weight * losses["commitment"]

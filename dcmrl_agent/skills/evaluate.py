@@ -5,7 +5,7 @@ env, twice from the same starts (episode ``i`` of both sets resets the env with 
 
 * **prior skills**: at every high-level step a latent ``z ~ p(z | s)`` is drawn from the learned
   skill prior and run for ``horizon`` low-level steps by the closed-loop skill policy, through
-  :class:`~dcmrl_agent.skill_env.SkillEnv` (the wrapper every high-level learner uses);
+  :class:`~dcmrl_agent.skills.skill_env.SkillEnv` (the wrapper every high-level learner uses);
 * **random**: uniform random actions in the env's action box, one per low-level step.
 
 Goal termination is switched off (the env is built with a vanishing ``success_radius``), so every
@@ -29,12 +29,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from dcmrl_agent.checkpoint import CheckpointError, atomic_write_bytes, load_config_json
-from dcmrl_agent.nets import rsample
-from dcmrl_agent.skill_env import SkillEnv, TorchSkillPolicy
-from dcmrl_agent.skills import STAGE as SKILL_STAGE
-from dcmrl_agent.skills import SkillModel, load_skill_model
-from dcmrl_agent.utils import resolve_device
+from dcmrl_agent.common.checkpoint import CheckpointError, atomic_write_bytes, load_config_json
+from dcmrl_agent.common.nets import rsample
+from dcmrl_agent.common.utils import resolve_device
+from dcmrl_agent.skills.model import STAGE as SKILL_STAGE
+from dcmrl_agent.skills.model import SkillModel, load_skill_model
+from dcmrl_agent.skills.skill_env import SkillEnv, TorchSkillPolicy
 
 JSON_NAME = "coverage.json"
 PNG_NAME = "coverage.png"

@@ -10,7 +10,7 @@ from typing import Any
 
 import torch
 
-from dcmrl_agent.checkpoint import atomic_write_bytes
+from dcmrl_agent.common.checkpoint import atomic_write_bytes
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:

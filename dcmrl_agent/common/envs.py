@@ -1,10 +1,13 @@
-"""Small Gymnasium wrappers used by the agent's commands."""
+"""Env construction for the agent: dcmrl ids by name with clear errors, their domain, and the small
+Gymnasium wrappers the commands use (one task pinned, reproducible automatic resets)."""
 
 from __future__ import annotations
 
 from typing import Any, Optional
 
 import gymnasium as gym
+
+from dcmrl_agent.common.config import ConfigError
 
 
 class FixedTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -50,3 +53,36 @@ class SeededResets(gym.Wrapper, gym.utils.RecordConstructorArgs):
             seed = int(self.seed_rng.integers(2**31 - 1))
         self.last_seed = int(seed)
         return self.env.reset(seed=self.last_seed, options=options)
+
+def domain_of_env(env_id: str) -> str:
+    """``"maze"`` or ``"kitchen"`` from a dcmrl env id.
+
+    Raises:
+        ConfigError: the id names neither domain.
+    """
+    low = env_id.lower()
+    if "kitchen" in low:
+        return "kitchen"
+    if "maze" in low:
+        return "maze"
+    raise ConfigError(f"env id {env_id!r} is neither a maze nor a kitchen id (e.g. DCMRLMaze-train10-v0, DCMRLKitchen-train-v0)")
+
+
+def make_env(env_id: str, max_episode_steps: int = 0) -> gym.Env:
+    """``gym.make(env_id)`` (dcmrl ids registered), with a clear error for an unknown id."""
+    import dcmrl_envs  # noqa: F401  (registers the ids)
+
+    kwargs = {"max_episode_steps": max_episode_steps} if max_episode_steps else {}
+    try:
+        return gym.make(env_id, **kwargs)
+    except gym.error.Error as err:
+        raise ConfigError(f"cannot make env {env_id!r}: {err}") from err
+
+
+def check_skills_domain(skill_domain: str, env_id: str, skills_dir: str) -> None:
+    """Raise :class:`ConfigError` when the skills were trained for another domain than ``env_id``'s."""
+    env_domain = domain_of_env(env_id)
+    if skill_domain != env_domain:
+        raise ConfigError(
+            f"the skills in {skills_dir!r} were trained for the {skill_domain} domain, but {env_id!r} is a {env_domain} env"
+        )

@@ -2,11 +2,11 @@
 
 SB3's own ``save`` writes a zip with cloudpickled objects and ``save_replay_buffer`` a pickle; a
 checkpoint here is a plain dict (state dicts, arrays as tensors, counters, random states) written
-with :func:`dcmrl_agent.checkpoint.save_checkpoint`, and it continues a run *exactly*. That needs
+with :func:`dcmrl_agent.common.checkpoint.save_checkpoint`, and it continues a run *exactly*. That needs
 everything SB3 draws from: its networks and optimisers, the entropy coefficient, the replay buffer,
 the counters, the observation it will act on next, the global ``torch`` / ``numpy`` / ``random``
 generators (SB3 samples actions and minibatches from them), the action space's generator (the
-warm-up actions) and the env's reset seeds (a :class:`~dcmrl_agent.wrappers.SeededResets` under
+warm-up actions) and the env's reset seeds (a :class:`~dcmrl_agent.common.envs.SeededResets` under
 the vector env).
 
 A state is taken *between* environment steps, at the start of a rollout (after the previous step's
@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from dcmrl_agent.checkpoint import numpy_rng_state, set_numpy_rng_state
-from dcmrl_agent.wrappers import SeededResets
+from dcmrl_agent.common.checkpoint import numpy_rng_state, set_numpy_rng_state
+from dcmrl_agent.common.envs import SeededResets
 
 #: the keys of a state
 SAC_STATE_KEYS = ("policy", "optimizers", "log_ent_coef", "replay", "counters", "last_obs", "rng", "env_seeds", "callback")

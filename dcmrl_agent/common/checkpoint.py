@@ -178,3 +178,11 @@ def torch_rng_state(generator: torch.Generator) -> torch.Tensor:
 def set_torch_rng_state(generator: torch.Generator, state: torch.Tensor) -> None:
     """Restore a state produced by :func:`torch_rng_state`."""
     generator.set_state(state.cpu() if generator.device.type == "cpu" else state)
+
+
+def start_run(directory: str | os.PathLike[str], record: Mapping[str, Any], has_run: bool) -> None:
+    """Check a run being resumed against ``record`` (:func:`check_same_run`), then write ``config.json``."""
+    if has_run:
+        check_same_run(directory, record)
+    os.makedirs(directory, exist_ok=True)
+    save_config_json(directory, record)

@@ -220,7 +220,7 @@ class TwoStageSampler:
 
     Args:
         store: ``store[task][trajectory]`` = an array ``(T, feat)`` (numpy or torch) of transitions in
-            time order (e.g. :func:`~dcmrl_agent.encoder.transition_features` rows). The store is
+            time order (e.g. :func:`~dcmrl_agent.meta.encoder.transition_features` rows). The store is
             read, not copied: lengths are taken at construction, so build a new sampler when the
             store grows (construction only measures lengths).
         segment_length: stage-one segment length.

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Optional
+from typing import Any, Optional
 
 import torch
 from torch import nn
@@ -218,3 +218,10 @@ def init_params_(module: nn.Module, generator: torch.Generator) -> nn.Module:
             noise = torch.rand(p.shape, generator=generator, device=generator.device, dtype=p.dtype)
             p.copy_((noise * 2.0 - 1.0) * bound)
     return module
+
+def fast_adam_kwargs(device: torch.device) -> dict[str, Any]:
+    """Fused Adam where this torch supports it on ``device`` (CPU since 2.4, CUDA), else foreach."""
+    major, minor = (int(x) for x in torch.__version__.split(".")[:2])
+    if device.type == "cuda" or (device.type == "cpu" and (major, minor) >= (2, 4)):
+        return {"fused": True}
+    return {"foreach": True}

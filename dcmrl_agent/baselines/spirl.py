@@ -1,0 +1,84 @@
+"""SPiRL on one target task: KL-regularised SAC over the pre-trained skills, from scratch.
+
+The high-level policy picks a skill ``z`` every ``H`` steps through :class:`~dcmrl_agent.skills.skill_env.SkillEnv`
+and is regularised toward the frozen skill prior (:class:`~dcmrl_agent.rl.sac.KLSAC`). A run directory
+holds ``config.json``, ``episodes.csv`` (one row per episode) and ``checkpoint.pt``; ``resume=True``
+continues exactly from the last checkpoint.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Optional
+
+from dcmrl_agent.baselines.common import BaselineResult, make_task_env
+from dcmrl_agent.common.checkpoint import (
+    CHECKPOINT_NAME,
+    load_checkpoint,
+    refuse_existing_run,
+    save_checkpoint,
+    start_run,
+)
+from dcmrl_agent.common.config import baseline_preset, to_dict
+from dcmrl_agent.common.envs import domain_of_env
+from dcmrl_agent.common.utils import CSVLog, episode_fields, episode_row, read_csv, resolve_device
+from dcmrl_agent.rl.sac import KLSAC, LEARN_STATE_KEYS, Callback, learn
+from dcmrl_agent.skills.model import load_skill_model
+from dcmrl_agent.skills.skill_env import SkillEnv, TorchSkillPolicy
+
+STAGE = "baseline-spirl"
+
+
+def run_spirl(
+    env_id: str,
+    task: int,
+    skills_dir: str,
+    out_dir: str,
+    *,
+    episodes: Optional[int] = None,
+    preset: str = "quick",
+    seed: int = 0,
+    device: str = "auto",
+    resume: bool = False,
+    checkpoint_every: int = 10,
+) -> BaselineResult:
+    """Train SPiRL on task ``task`` of ``env_id`` for ``episodes`` episodes (default: the preset's).
+
+    Raises:
+        FileExistsError: ``out_dir`` holds a run and ``resume`` is False.
+        CheckpointError: unreadable skills or checkpoint, or resuming with other settings.
+        ConfigError: unknown env id or preset.
+    """
+    config = baseline_preset(preset, domain_of_env(env_id))
+    episodes = episodes if episodes is not None else config.episodes
+    if checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be >= 1, got {checkpoint_every}")
+    dev = resolve_device(device)
+    ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
+    has_run = refuse_existing_run(out_dir, resume)  # before the skills are loaded
+    model, skill_cfg = load_skill_model(skills_dir, dev)
+    record = {
+        "stage": STAGE, "env": env_id, "task": task, "skills": os.path.abspath(skills_dir),
+        "episodes": episodes, "seed": seed, "config": to_dict(config),
+    }  # fmt: skip
+    start_run(out_dir, record, has_run)
+    state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=dev) if has_run and os.path.exists(ckpt_path) else None
+    low = make_task_env(env_id, task, config.max_episode_steps)
+    env = SkillEnv(low, TorchSkillPolicy(model, dev), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
+    agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.sac, prior=model.prior, device=dev, seed=seed)
+    fields = episode_fields(env_id)
+    csv_path = os.path.join(out_dir, "episodes.csv")
+    log = CSVLog(csv_path, fields, truncate_after=(int(state["episodes"]) if state else 0) - 1, key="episode")
+
+    class _Episodes(Callback):
+        def on_episode_end(self, agent: KLSAC, record: Any) -> None:
+            log.write(episode_row(fields, record.episode, record.env_steps, record.ret, record.success, record.info))
+
+    learn(
+        agent, env, episodes, seed=seed, callback=_Episodes(), state=state,
+        checkpoint=lambda s: save_checkpoint(ckpt_path, s), checkpoint_every=checkpoint_every,
+    )  # fmt: skip
+    env.close()
+    rows = read_csv(csv_path)
+    successes = sum(r["success"] in ("1", "True", "true") for r in rows)
+    return BaselineResult(len(rows), int(rows[-1]["env_steps"]) if rows else 0, successes, csv_path)

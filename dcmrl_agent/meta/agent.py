@@ -1,0 +1,196 @@
+"""The meta-learner: the residual skill policy, the task encoder, twin Q on (s, c, z), KL coefficients and GQ-VAEs."""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+from collections.abc import Sequence
+from typing import Any, Optional
+
+import torch
+from torch import nn
+
+from dcmrl_agent.common.checkpoint import (
+    CHECKPOINT_NAME,
+    CheckpointError,
+    load_checkpoint,
+    load_config_json,
+)
+from dcmrl_agent.common.config import ConfigError, from_dict
+from dcmrl_agent.common.nets import (
+    EnsembleMLP,
+    GaussianHead,
+    init_params_,
+    mlp,
+)
+from dcmrl_agent.common.utils import resolve_device
+from dcmrl_agent.meta.config import STAGE, MetaConfig
+from dcmrl_agent.meta.encoder import TaskEncoder, feature_dim
+from dcmrl_agent.meta.gqvae import GQVAE
+
+
+# ------------------------------------------------------------------------------------------- model
+class ResidualSkillPolicy(nn.Module):
+    """``pi(z | s, c)``: a Gaussian residual on the skill prior ``p(z | s)``.
+
+    ``mean = prior_mean + delta_mean(s, c)``, ``log_std = clamp(prior_log_std + delta_log_std(s, c))``.
+    The last layer starts at 1/100 of its default scale, so the initial policy is close to the prior.
+    """
+
+    def __init__(self, obs_dim: int, context_dim: int, latent_dim: int, hidden: Sequence[int], log_std_min: float, log_std_max: float) -> None:
+        super().__init__()
+        self.body = mlp(obs_dim + context_dim, hidden)
+        self.head = GaussianHead(hidden[-1] if hidden else obs_dim + context_dim, latent_dim, -1e9, 1e9)
+        self.log_std_min, self.log_std_max = float(log_std_min), float(log_std_max)
+
+    def forward(
+        self, obs: torch.Tensor, context: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        d_mean, d_log_std = self.head(self.body(torch.cat([obs, context], -1)))
+        return prior_mean + d_mean, (prior_log_std + d_log_std).clamp(self.log_std_min, self.log_std_max)
+
+
+def _coef(value: float) -> nn.Parameter:
+    return nn.Parameter(torch.tensor(math.log(value)))
+
+
+class MetaAgent(nn.Module):
+    """Encoder, residual skill policy, Q-functions, optional GQ-VAEs and the four KL coefficients.
+
+    Args:
+        config: sizes and switches.
+        obs_dim, latent_dim: the skill model's state and skill dimensions.
+        skill_prior: the frozen skill prior ``s -> (mean, log_std)`` (not part of :meth:`agent_state`).
+        generator: draws every initial parameter.
+    """
+
+    def __init__(self, config: MetaConfig, obs_dim: int, latent_dim: int, skill_prior: nn.Module, generator: torch.Generator) -> None:
+        super().__init__()
+        c = config
+        if c.skill_code_frame not in ("prior", "absolute"):
+            raise ConfigError(f"unknown skill_code_frame {c.skill_code_frame!r}; known: prior, absolute")
+        self.config = c
+        self.obs_dim, self.latent_dim = obs_dim, latent_dim
+        self.feature_dim = feature_dim(obs_dim, latent_dim)
+        self.prior = skill_prior.requires_grad_(False)
+        self.encoder = TaskEncoder(
+            self.feature_dim, c.context_dim, c.encoder_hidden, c.encoder_layers, c.encoder_heads, c.encoder_inducing,
+            log_std_min=c.log_std_min, log_std_max=c.log_std_max, generator=generator,
+        )  # fmt: skip
+        hidden = list(c.hidden_sizes)
+        self.policy = init_params_(ResidualSkillPolicy(obs_dim, c.context_dim, latent_dim, hidden, c.log_std_min, c.log_std_max), generator)
+        with torch.no_grad():
+            self.policy.head.linear.weight.mul_(0.01)
+            self.policy.head.linear.bias.mul_(0.01)
+        self.critic = init_params_(EnsembleMLP(c.n_critics, obs_dim + c.context_dim + latent_dim, hidden, 1), generator)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.context_gq: Optional[GQVAE] = None
+        self.skill_gq: Optional[GQVAE] = None
+        if c.has_context_gq:
+            self.context_gq = GQVAE(c.context_dim, self.feature_dim, c.context_codes, c.quantizer, c.gq_mu, c.gq_decoder_hidden, generator=generator)
+        if c.has_skill_gq:
+            spread = math.sqrt(2.0 * c.policy_prior_target / latent_dim) if c.skill_code_frame == "prior" else 1.0
+            self.skill_gq = GQVAE(
+                latent_dim, obs_dim + c.context_dim, c.skill_codes, c.quantizer, c.gq_mu, c.gq_decoder_hidden,
+                init_mean_std=spread, generator=generator,
+            )  # fmt: skip
+            if c.skill_code_frame == "prior":
+                # code 0 is the prior itself; the others start as deviations whose KL to the prior
+                # is about the policy's prior-mode KL target (mean u ~ N(0, spread^2), scale 1)
+                with torch.no_grad():
+                    self.skill_gq.codebook.means[0] = 0.0
+                    if self.skill_gq.codebook.log_scales is not None:
+                        self.skill_gq.codebook.log_scales[0] = 0.0
+        self.log_enc_prior, self.log_enc_post = _coef(c.enc_prior_coef), _coef(c.enc_post_coef)
+        self.log_policy_prior, self.log_policy_post = _coef(c.policy_prior_coef), _coef(c.policy_post_coef)
+
+    # ---------------------------------------------------------------------------- state
+    def agent_state(self) -> dict[str, torch.Tensor]:
+        """The state dict without the frozen skill prior."""
+        return {k: v for k, v in self.state_dict().items() if not k.startswith("prior.")}
+
+    def load_agent_state(self, state: dict[str, torch.Tensor]) -> None:
+        missing, unexpected = self.load_state_dict(state, strict=False)
+        bad = [k for k in missing if not k.startswith("prior.")] + list(unexpected)
+        if bad:
+            raise CheckpointError(f"the checkpoint does not match this model (switches or sizes differ): {bad[:6]}")
+
+    def trainable(self) -> list[nn.Parameter]:
+        return [p for n, p in self.named_parameters() if p.requires_grad and not n.startswith("prior.")]
+
+    # ---------------------------------------------------------------------------- context
+    def context_dist(self, transitions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Encode sets ``(T, n, feat)``: ``(mean, log_std)`` of the encoder and the (quantised) context Gaussian."""
+        mean, log_std = self.encoder(transitions)
+        if self.context_gq is None or not self.config.context_gq_execute:
+            return mean, log_std, mean, log_std
+        q = self.context_gq.quantize(mean, log_std)
+        return mean, log_std, q.mean, q.log_std
+
+    # ---------------------------------------------------------------------------- skills
+    def policy_dist(self, obs: torch.Tensor, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The skill Gaussian that is executed: the policy's residual Gaussian, quantised when a skill GQ-VAE is on."""
+        prior_mean, prior_log_std = self.prior(obs)
+        mean, log_std = self.policy(obs, context, prior_mean, prior_log_std)
+        return self.quantize_skill(mean, log_std, prior_mean, prior_log_std)
+
+    def skill_to_code_frame(
+        self, mean: torch.Tensor, log_std: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The skill Gaussian in the coordinates its codebook works in (see ``skill_code_frame``)."""
+        if self.config.skill_code_frame == "absolute":
+            return mean, log_std
+        return (mean - prior_mean) * torch.exp(-prior_log_std), log_std - prior_log_std
+
+    def skill_from_code_frame(
+        self, mean: torch.Tensor, log_std: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Inverse of :meth:`skill_to_code_frame` (``log_std`` clamped to the policy's range)."""
+        if self.config.skill_code_frame == "absolute":
+            return mean, log_std
+        c = self.config
+        return prior_mean + mean * torch.exp(prior_log_std), (prior_log_std + log_std).clamp(c.log_std_min, c.log_std_max)
+
+    def quantize_skill(
+        self, mean: torch.Tensor, log_std: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The executed skill Gaussian: ``(mean, log_std)`` snapped to its nearest skill code (straight-through)."""
+        if self.skill_gq is None or not self.config.skill_gq_execute:
+            return mean, log_std
+        q = self.skill_gq.quantize(*self.skill_to_code_frame(mean, log_std, prior_mean, prior_log_std))
+        return self.skill_from_code_frame(q.mean, q.log_std, prior_mean, prior_log_std)
+
+    def kl_coefs(self) -> dict[str, torch.Tensor]:
+        return {
+            "enc_prior": self.log_enc_prior.detach().exp(),
+            "enc_post": self.log_enc_post.detach().exp(),
+            "policy_prior": self.log_policy_prior.detach().exp(),
+            "policy_post": self.log_policy_post.detach().exp(),
+        }
+
+
+def load_meta_agent(run_dir: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[MetaAgent, Any, dict[str, Any]]:
+    """The meta-trained agent of a ``meta-train`` run directory, its skill model and its ``config.json`` record.
+
+    Raises:
+        CheckpointError: not a meta-training run, or its checkpoint is missing / truncated / mismatched.
+    """
+    from dcmrl_agent.skills.model import load_skill_model
+
+    run_dir = os.fspath(run_dir)
+    record = load_config_json(run_dir)
+    if record.get("stage") != STAGE:
+        raise CheckpointError(f"{run_dir!r} is a {record.get('stage')!r} run, not a {STAGE!r} run")
+    if record["config"].get("gqvae", True) and "skill_code_frame" not in record["config"]:
+        raise CheckpointError(
+            f"{run_dir!r} was meta-trained by an older dcmrl whose GQ-VAEs acted differently (executed codes, "
+            "absolute skill codes); meta-train it again"
+        )
+    config = from_dict(MetaConfig, record["config"])
+    state = load_checkpoint(os.path.join(run_dir, CHECKPOINT_NAME), ["agent", "epoch"], map_location="cpu")
+    dev = resolve_device(device)
+    skills, _ = load_skill_model(record["skills"], dev)
+    agent = MetaAgent(config, skills.config.obs_dim, skills.config.latent_dim, skills.prior, torch.Generator().manual_seed(0))
+    agent.load_agent_state(state["agent"])
+    return agent.to(dev), skills, record

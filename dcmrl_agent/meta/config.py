@@ -1,0 +1,271 @@
+"""Meta-training settings (:class:`MetaConfig`) and their presets ``smoke`` / ``quick`` / ``paper``."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal, Optional
+
+from dcmrl_agent.common.config import DOMAINS, PRESETS, ConfigError
+
+STAGE = "meta-train"
+
+
+# ------------------------------------------------------------------------------------------ config
+@dataclass(frozen=True)
+class MetaConfig:
+    """Meta-training settings (SiMPL + DCMRL). Sizes per task unless said otherwise."""
+
+    domain: str = "maze"
+    #: number of meta-training tasks used: the first ``tasks`` of the env's family (0 = all)
+    tasks: int = 0
+    #: cap on low-level steps per episode (0 = the env's own time limit: 2000 maze, 280 kitchen)
+    max_episode_steps: int = 0
+    #: executed skills are clipped to [-latent_bound, latent_bound]
+    latent_bound: float = 4.0
+    # ---- task-context encoder (set transformer)
+    #: context dimension e (5 maze, 6 kitchen)
+    context_dim: int = 5
+    encoder_hidden: int = 128
+    encoder_layers: int = 2
+    encoder_heads: int = 4
+    encoder_inducing: int = 32
+    # ---- high-level policy and Q-functions
+    #: hidden layers of the residual policy and of each Q-function (256 x 3 maze, 128 x 5 kitchen)
+    hidden_sizes: tuple[int, ...] = (256, 256, 256)
+    n_critics: int = 2
+    #: Adam learning rate of everything (betas 0.9 / 0.999)
+    lr: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.005
+    #: the KL term of the critic target is clamped to this value (5 maze, 6 kitchen)
+    kl_clip: float = 5.0
+    log_std_min: float = -10.0
+    log_std_max: float = 2.0
+    # ---- learnable KL coefficients: initial values and target KLs (prior / posterior modes)
+    enc_prior_coef: float = 1e-5
+    enc_post_coef: float = 3e-6
+    enc_prior_target: float = 1.0
+    enc_post_target: float = 10.0
+    policy_prior_coef: float = 3e-3
+    policy_post_coef: float = 1e-3
+    policy_prior_target: float = 0.5
+    policy_post_target: float = 1.0
+    # ---- conditioning and batches
+    #: transitions the encoder sees in prior mode (4 maze, 2 kitchen) and in posterior mode (8192 / 1024)
+    prior_transitions: int = 4
+    posterior_transitions: int = 8192
+    #: tasks per update in prior / posterior mode (SiMPL's code: 4 + 26; the paper: 20 in all)
+    prior_tasks_per_update: int = 4
+    posterior_tasks_per_update: int = 16
+    #: actor-critic transitions per task per update (1024 maze, 256 kitchen)
+    batch_per_task: int = 1024
+    #: capacity of each task's actor-critic buffer (20000 maze, 3000 kitchen)
+    buffer_size: int = 20_000
+    #: prior-mode episodes kept per task in its encoder buffer
+    encoder_episodes: int = 50
+    # ---- the loop
+    #: meta-training epochs (1000 maze, 500 kitchen in the paper)
+    epochs: int = 1000
+    #: prior-mode episodes per task collected before the first update
+    warmup_episodes: int = 2
+    #: prior-mode and posterior-mode episodes per task per epoch
+    prior_episodes: int = 1
+    posterior_episodes: int = 1
+    #: gradient steps per epoch; 0 = ceil(reuse_rate * new transitions / transitions per update)
+    updates_per_epoch: int = 0
+    #: SiMPL's reuse rate (256)
+    reuse_rate: float = 256.0
+    #: write a checkpoint every this many epochs (and at the end)
+    checkpoint_every: int = 10
+    # ---- DCMRL: contrastive task contexts
+    contrastive: bool = True
+    #: weight of the triplet loss (1e-4 maze, 1e-1 kitchen) and its margin (1.0)
+    contrastive_weight: float = 1e-4
+    contrastive_margin: float = 1.0
+    #: triplets per update; stage-one segment length and sub-sample size (high-level transitions)
+    contrastive_batch: int = 32
+    contrastive_segment: int = 64
+    contrastive_subsample: int = 32
+    # ---- DCMRL: GQ-VAEs on contexts and skills
+    gqvae: bool = True
+    quantizer: Literal["gq", "vq"] = "gq"
+    context_codes: int = 16
+    skill_codes: int = 16
+    #: weight mu of the codebook term (mu = eta = iota = 0.25)
+    gq_mu: float = 0.25
+    #: weights of the context and skill GQ losses in the total (the public code's 1e-5 / 1e-4)
+    context_gq_weight: float = 1e-5
+    skill_gq_weight: float = 1e-4
+    #: hidden layers of both GQ decoders
+    gq_decoder_hidden: tuple[int, ...] = (128, 128)
+    #: initialise the context codes (and skill codes with skill_code_frame="absolute") from the first update's encoder outputs
+    gq_data_init: bool = True
+    #: weights of the commitment terms (encoder toward its code) in the total loss, separate from
+    #: the part weights above (default: the same). When the codes are executed, the critic's and the
+    #: actor's gradients reach the encoders straight through the quantisers and only this term pulls
+    #: them back: at 1e-5 the context encoder ran away from its codes (KL > 200), at 1.0 it was pinned
+    #: to them and stopped telling tasks apart, and a skill policy at 1.0 was pinned to the prior
+    context_commitment_weight: float = 1e-5
+    skill_commitment_weight: float = 1e-4
+    #: re-initialise, after every epoch's updates, each code no input matched during the epoch to a
+    #: random encoder output of the last update (without it the context codes collapsed to one or two)
+    context_restart_dead: bool = True
+    skill_restart_dead: bool = True
+    #: downstream use of the quantised Gaussians: True = the matched code is what the critic and the
+    #: actor see and what is executed; False (default) = the encoder's own Gaussian is, and the GQ-VAE
+    #: clusters it through its losses. Executing the codes stalled meta-training on the maze in every
+    #: variant measured (see the README's DCMRL notes), hence the default
+    context_gq_execute: bool = False
+    skill_gq_execute: bool = False
+    #: where skill codes live: ``"prior"`` (default) = in the skill prior's standardised frame,
+    #: ``u = (mean - prior_mean) / prior_std``, ``log_std - prior_log_std``, so a code is a
+    #: state-independent deviation from the state's prior and code (0, 0) is the prior itself;
+    #: ``"absolute"`` = the policy's Gaussian itself is snapped to one of K global Gaussians
+    #: (measured on the maze: KL(pi || prior) cannot reach its target and meta-training stalls)
+    skill_code_frame: Literal["prior", "absolute"] = "prior"
+
+    @property
+    def has_context_gq(self) -> bool:
+        """Whether the task context has a GQ-VAE (``gqvae`` on and ``context_codes > 0``)."""
+        return self.gqvae and self.context_codes > 0
+
+    @property
+    def has_skill_gq(self) -> bool:
+        """Whether the skill has a GQ-VAE (``gqvae`` on and ``skill_codes > 0``)."""
+        return self.gqvae and self.skill_codes > 0
+
+    @property
+    def method(self) -> str:
+        """``"simpl"`` with both additions off, else ``"dcmrl"``."""
+        return "dcmrl" if (self.contrastive or self.gqvae) else "simpl"
+
+
+def _meta_paper(domain: str) -> MetaConfig:
+    if domain == "maze":
+        return MetaConfig()
+    return MetaConfig(
+        domain="kitchen",
+        context_dim=6,
+        hidden_sizes=(128,) * 5,
+        kl_clip=6.0,
+        enc_prior_coef=1e-3,
+        enc_post_coef=1e-4,
+        enc_prior_target=2.0,
+        enc_post_target=10.0,
+        policy_prior_coef=0.05,
+        policy_post_coef=0.03,
+        policy_prior_target=0.1,
+        policy_post_target=4.0,
+        prior_transitions=2,
+        posterior_transitions=1024,
+        batch_per_task=256,
+        buffer_size=3_000,
+        epochs=500,
+        contrastive_weight=1e-1,
+    )
+
+
+def _meta_quick(domain: str) -> MetaConfig:
+    """Sized to meta-train on DCMRLMaze-train10-v0 in about an hour on a 2-core CPU.
+
+    Measured: ~14 s per epoch with one torch thread (100 updates of 10 tasks x 256 transitions ~12 s,
+    20 lockstep episodes of 2000 steps ~2 s), so 200 epochs ~47 min. The kitchen's physics is ~150x
+    slower per step (one epoch over all 23 orderings took ~80 s on a busy machine), so its quick
+    preset meta-trains on 10 orderings for 50 epochs.
+    """
+    return dataclasses.replace(
+        _meta_paper(domain),
+        encoder_hidden=64,
+        encoder_layers=1,
+        encoder_inducing=16,
+        hidden_sizes=(128, 128, 128),
+        posterior_transitions=256,
+        prior_tasks_per_update=2,
+        posterior_tasks_per_update=8,
+        batch_per_task=256,
+        buffer_size=20_000 if domain == "maze" else 3_000,
+        encoder_episodes=4,
+        epochs=200 if domain == "maze" else 50,
+        tasks=0 if domain == "maze" else 10,  # kitchen: the first 10 of the 23 training orderings
+        updates_per_epoch=100,
+        checkpoint_every=5,
+        contrastive_batch=16,
+        contrastive_segment=48,
+        contrastive_subsample=16,
+        gq_decoder_hidden=(64,),
+    )
+
+
+def _meta_smoke(domain: str) -> MetaConfig:
+    return dataclasses.replace(
+        _meta_paper(domain),
+        tasks=2,
+        max_episode_steps=60,
+        encoder_hidden=16,
+        encoder_layers=1,
+        encoder_heads=2,
+        encoder_inducing=4,
+        hidden_sizes=(32, 32),
+        posterior_transitions=16,
+        prior_tasks_per_update=1,
+        posterior_tasks_per_update=2,
+        batch_per_task=16,
+        buffer_size=500,
+        encoder_episodes=2,
+        epochs=2,
+        warmup_episodes=1,
+        updates_per_epoch=3,
+        checkpoint_every=1,
+        contrastive_batch=4,
+        contrastive_segment=4,
+        contrastive_subsample=2,
+        context_codes=4,
+        skill_codes=4,
+        gq_decoder_hidden=(16,),
+    )
+
+
+_META_PRESETS = {"smoke": _meta_smoke, "quick": _meta_quick, "paper": _meta_paper}
+
+
+def meta_preset(name: str, domain: str = "maze") -> MetaConfig:
+    """The named :class:`MetaConfig` preset (``smoke`` / ``quick`` / ``paper``) for ``domain``.
+
+    Raises:
+        ConfigError: unknown preset name or domain.
+    """
+    if domain not in DOMAINS:
+        raise ConfigError(f"unknown domain {domain!r}; known domains: {', '.join(DOMAINS)}")
+    if name not in _META_PRESETS:
+        raise ConfigError(f"unknown preset {name!r} for MetaConfig; known presets: {', '.join(PRESETS)}")
+    return _META_PRESETS[name](domain)
+
+
+def with_switches(
+    config: MetaConfig,
+    *,
+    contrastive: Optional[bool] = None,
+    gqvae: Optional[bool] = None,
+    quantizer: Optional[str] = None,
+    context_codes: Optional[int] = None,
+    skill_codes: Optional[int] = None,
+    epochs: Optional[int] = None,
+    execute_codes: Optional[bool] = None,
+) -> MetaConfig:
+    """``config`` with the ablation switches that are not ``None`` applied (the CLI's flags)."""
+    changes: dict[str, Any] = {}
+    if execute_codes is not None:
+        changes.update(context_gq_execute=execute_codes, skill_gq_execute=execute_codes)
+    for name, value in (("contrastive", contrastive), ("gqvae", gqvae), ("quantizer", quantizer),
+                        ("context_codes", context_codes), ("skill_codes", skill_codes), ("epochs", epochs)):  # fmt: skip
+        if value is not None:
+            changes[name] = value
+    if changes.get("quantizer", config.quantizer) not in ("gq", "vq"):
+        raise ConfigError(f"unknown quantizer {changes['quantizer']!r}; known quantizers: gq, vq")
+    for name in ("context_codes", "skill_codes"):
+        if name in changes and changes[name] < 0:
+            raise ConfigError(f"{name} must be positive (or 0: no GQ-VAE there), got {changes[name]}")
+    if "epochs" in changes and changes["epochs"] < 1:
+        raise ConfigError(f"epochs must be positive, got {changes['epochs']}")
+    return dataclasses.replace(config, **changes)

@@ -1,0 +1,426 @@
+"""DCMRL meta-training (SiMPL's skill-based meta-RL plus contrastive task contexts and GQ-VAEs).
+
+What is trained, on a family of meta-training tasks with a frozen pre-trained skill model:
+
+* a task-context encoder ``q(c | X)`` (:class:`~dcmrl_agent.meta.encoder.TaskEncoder`, a set transformer
+  over high-level transitions ``X = {(s, z, r, done, s')}``) giving a Gaussian context, regularised
+  toward ``N(0, I)`` by learnable coefficients ``beta_prior`` / ``beta_post`` with target KLs;
+* a high-level skill policy ``pi(z | s, c)``: a Gaussian *residual* on the skill prior ``p(z | s)``
+  (mean = prior mean + MLP output; log-std = prior log-std + MLP output), regularised toward the
+  prior by learnable coefficients ``alpha_prior`` / ``alpha_post`` with target KLs;
+* Q-functions ``Q(s, c, z)`` (an :class:`~dcmrl_agent.common.nets.EnsembleMLP`, minimum over them in the
+  target), whose loss also trains the encoder (as in SiMPL and PEARL); the actor sees ``c`` detached.
+* DCMRL's additions (each a switch): a cosine triplet loss on the contexts of anchor / positive /
+  negative transition sets from :class:`~dcmrl_agent.meta.contrastive.TwoStageSampler`
+  (``contrastive``), and GQ-VAEs (:class:`~dcmrl_agent.meta.gqvae.GQVAE`) on the task context and on the
+  policy's skill Gaussian (``gqvae``, ``quantizer="gq"|"vq"``, ``context_codes``, ``skill_codes``).
+  SiMPL is this code with both switches off.
+
+"Prior" and "posterior" modes (SiMPL): in every update some tasks are conditioned on only
+``prior_transitions`` transitions (4 in the maze) and the others on ``posterior_transitions``
+(8192); each mode has its own KL coefficients and targets. During collection, prior-mode episodes
+use ``c ~ N(0, I)`` (the encoder's prior: exploration, what meta-testing starts from) and fill the
+task's *encoder buffer* (its last ``encoder_episodes`` prior-mode episodes) as well as its
+actor-critic buffer; posterior-mode episodes use ``c ~ q(c | X)`` with ``X`` drawn from the
+encoder buffer and fill the actor-critic buffer only.
+
+One epoch = one prior-mode and one posterior-mode episode per task (``prior_episodes`` /
+``posterior_episodes``), all of them collected in lockstep by :func:`~dcmrl_agent.common.collect.collect_episodes`,
+then ``updates_per_epoch`` gradient steps (default: from ``reuse_rate``, SiMPL's number of times a
+collected transition is reused: ``reuse_rate * new transitions / transitions per update``).
+
+Choices of this implementation (the paper leaves them open; see also :class:`MetaConfig`):
+
+* the context GQ-VAE reconstructs the mean transition feature of the conditioning set (a fixed-size
+  summary of the set ``X``); the skill GQ-VAE reconstructs the policy's input ``(s, sg[c])``; both
+  targets are standardised (:func:`reconstruction_target`);
+* by default the GQ-VAEs *cluster* the encoders' Gaussians (their three losses train the codes, the
+  decoders and, through commitment and reconstruction, the encoders) while the critic, the actor
+  and the collector use the encoders' own Gaussians (``context_gq_execute`` / ``skill_gq_execute``
+  = False). Executing the matched codes instead (True) is implemented and tested, but on the maze
+  it stalled meta-training in every variant measured: executed context codes stopped carrying task
+  information (the policy's prior- and posterior-mode KLs became identical), and skills snapped to
+  16 global Gaussians could not get near the state-dependent skill prior, so the policy's KL
+  coefficient grew 200-fold and the Q-values went negative;
+* skill codes live in the skill prior's standardised frame (``skill_code_frame="prior"``): a code is
+  a deviation ``((mean - prior_mean) / prior_std, log_std - prior_log_std)``, the same in every
+  state, and code 0 starts as the prior itself;
+* the KL terms are computed on the encoder's own Gaussian for the encoder and on the executed
+  Gaussian for the policy;
+* context codes are initialised from data on the first update (each code copies a random encoder
+  output of that batch), skill codes spread around the prior; after every epoch, codes no input
+  matched are restarted onto random encoder outputs (``*_restart_dead``);
+* posterior contexts for an epoch's posterior-mode episodes come from the encoder buffer as it was
+  before the epoch's prior-mode episodes (they are collected in the same lockstep batch).
+
+A run directory holds ``config.json``, ``progress.csv`` (one row per epoch) and ``checkpoint.pt``
+(model, optimiser, every buffer, both random generators); ``resume=True`` continues exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from dcmrl_agent.common.checkpoint import (
+    CHECKPOINT_NAME,
+    check_same_run,
+    load_checkpoint,
+    numpy_rng_state,
+    refuse_existing_run,
+    save_checkpoint,
+    save_config_json,
+    set_numpy_rng_state,
+    set_torch_rng_state,
+    torch_rng_state,
+)
+from dcmrl_agent.common.collect import EpisodeResult, collect_episodes
+from dcmrl_agent.common.config import ConfigError, to_dict
+from dcmrl_agent.common.envs import check_skills_domain, domain_of_env, make_env
+from dcmrl_agent.common.nets import (
+    fast_adam_kwargs,
+    rsample,
+)
+from dcmrl_agent.common.utils import CSVLog, resolve_device
+from dcmrl_agent.meta.agent import MetaAgent
+from dcmrl_agent.meta.buffers import TaskBuffers
+from dcmrl_agent.meta.config import STAGE, MetaConfig
+from dcmrl_agent.meta.contrastive import TwoStageSampler
+from dcmrl_agent.meta.losses import UpdateBatch, meta_losses
+from dcmrl_agent.skills.model import load_skill_model
+
+
+def progress_fields(config: MetaConfig) -> list[str]:
+    """The columns of ``progress.csv`` for this config (switched-off parts have no columns)."""
+    fields_ = [
+        "epoch", "env_steps", "episodes", "updates",
+        "train_return", "train_success", "prior_return", "prior_success", "posterior_return", "posterior_success",
+        "loss/critic", "loss/actor", "loss/encoder_kl", "loss/kl_coefs", "q",
+        "kl/policy_prior", "kl/policy_post", "kl/encoder_prior", "kl/encoder_post",
+        "coef/enc_prior", "coef/enc_post", "coef/policy_prior", "coef/policy_post",
+    ]  # fmt: skip
+    if config.contrastive:
+        fields_.append("loss/contrastive")
+    for part, on in (("context", config.has_context_gq), ("skill", config.has_skill_gq)):
+        if on:
+            fields_ += [f"loss/{part}_gq_{k}" for k in ("commitment", "codebook", "reconstruction", "total")]
+            fields_ += [f"{part}_codes_used", f"{part}_usage_fraction", f"{part}_perplexity"]
+    fields_.append("time_s")
+    return fields_
+
+
+def _usage(counts: torch.Tensor, prefix: str) -> dict[str, float]:
+    total = float(counts.sum())
+    if total == 0:
+        return {f"{prefix}codes_used": 0.0, f"{prefix}usage_fraction": 0.0, f"{prefix}perplexity": 0.0}
+    p = counts.double() / total
+    p = p[p > 0]
+    return {
+        f"{prefix}codes_used": float((counts > 0).sum()),
+        f"{prefix}usage_fraction": float((counts > 0).sum()) / counts.numel(),
+        f"{prefix}perplexity": float((-(p * p.log()).sum()).exp()),
+    }
+
+
+# ------------------------------------------------------------------------------------- run helpers
+def run_record(
+    config: MetaConfig, env_id: str, skills_dir: str, seed: int, task_ids: Sequence[int], preset: Optional[str] = None
+) -> dict[str, Any]:
+    """What ``config.json`` of a meta-training run holds (checked on resume)."""
+    return {
+        "stage": STAGE,
+        "method": config.method,
+        "preset": preset,
+        "env": env_id,
+        "skills": os.path.abspath(skills_dir),
+        "seed": seed,
+        "task_ids": list(task_ids),
+        "config": to_dict(config),
+    }
+
+
+@dataclass(frozen=True)
+class MetaTrainResult:
+    """What :func:`meta_train` returns."""
+
+    out_dir: str
+    epoch: int
+    total_epochs: int
+    last_row: dict[str, Any] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------------ training loop
+def meta_train(
+    config: MetaConfig,
+    env_id: str,
+    skills_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    seed: int = 0,
+    device: str | torch.device = "auto",
+    resume: bool = False,
+    max_epochs: Optional[int] = None,
+    progress_bar: bool = True,
+    preset: Optional[str] = None,
+) -> MetaTrainResult:
+    """Meta-train on the tasks of ``env_id``; write ``config.json``, ``progress.csv``, ``checkpoint.pt`` under ``out_dir``.
+
+    Args:
+        config: see :class:`MetaConfig` (``config.method`` tells DCMRL from SiMPL).
+        env_id: a meta-training family, e.g. ``DCMRLMaze-train10-v0``; env ``k`` of the lockstep
+            batch runs task ``k`` (``reset(options={"task_id": k})``).
+        skills_dir: a ``pretrain-skills`` run directory of the same domain.
+        out_dir: the run directory.
+        seed: seeds initialisation, task batches, contexts, skills noise and env resets.
+        device: ``"auto"``, ``"cpu"``, ``"cuda"``.
+        resume: continue the run in ``out_dir`` exactly from its checkpoint.
+        max_epochs: stop (with a checkpoint) after this many epochs in total; to split a run.
+        progress_bar: show a tqdm bar over epochs.
+        preset: the preset name ``config`` came from, recorded in ``config.json`` (meta-testing
+            uses the same preset by default).
+
+    Raises:
+        FileExistsError: ``out_dir`` holds a run and ``resume`` is False.
+        CheckpointError: unreadable skills / checkpoint, or resuming with different settings.
+        ConfigError: skills of another domain, or an unknown env id.
+    """
+
+    out_dir, skills_dir = os.fspath(out_dir), os.fspath(skills_dir)
+    dev = resolve_device(device)
+    domain_of_env(env_id)
+    if config.domain != domain_of_env(env_id):
+        raise ConfigError(f"the config is for the {config.domain} domain, but {env_id!r} is a {domain_of_env(env_id)} env")
+    ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
+    has_run = refuse_existing_run(out_dir, resume)
+
+    # ---- skills (frozen) and envs: one env per task, all stepping together
+    skills, skill_cfg = load_skill_model(skills_dir, dev)
+    check_skills_domain(skill_cfg.domain, env_id, skills_dir)
+    probe = make_env(env_id, config.max_episode_steps)
+    n_family = len(probe.unwrapped.tasks)
+    if probe.observation_space.shape != (skill_cfg.obs_dim,):
+        raise ConfigError(f"{env_id!r} observations have shape {probe.observation_space.shape}, the skills expect ({skill_cfg.obs_dim},)")
+    probe.close()
+    n_tasks = n_family if config.tasks <= 0 else min(config.tasks, n_family)
+    task_ids = list(range(n_tasks))
+    record = run_record(config, env_id, skills_dir, seed, task_ids, preset)
+    if has_run:
+        check_same_run(out_dir, record)
+    os.makedirs(out_dir, exist_ok=True)
+    save_config_json(out_dir, record)
+    per_epoch = config.prior_episodes + config.posterior_episodes
+    envs = [make_env(env_id, config.max_episode_steps) for _ in range(n_tasks * max(per_epoch, config.warmup_episodes))]
+
+    # ---- model, optimiser, buffers, generators (all from the seed)
+    gen = torch.Generator().manual_seed(seed)
+    agent = MetaAgent(config, skill_cfg.obs_dim, skill_cfg.latent_dim, skills.prior, gen).to(dev)
+    optimizer = torch.optim.Adam(agent.trainable(), lr=config.lr, betas=(0.9, 0.999), **fast_adam_kwargs(dev))
+    buffers = TaskBuffers(n_tasks, skill_cfg.obs_dim, skill_cfg.latent_dim, config, dev, prior=agent.prior)
+    rng = np.random.default_rng(seed)
+    epoch = env_steps = episodes = updates = 0
+    elapsed = 0.0
+    gq_initialised = False
+    if has_run and os.path.exists(ckpt_path):
+        state = load_checkpoint(ckpt_path, ["agent", "optimizer", "buffers", "epoch", "numpy_rng", "torch_rng"], map_location=dev)
+        agent.load_agent_state(state["agent"])
+        optimizer.load_state_dict(state["optimizer"])
+        buffers.load_state_dict(state["buffers"])
+        set_numpy_rng_state(rng, state["numpy_rng"])
+        set_torch_rng_state(gen, state["torch_rng"])
+        epoch, env_steps, episodes, updates = (int(state[k]) for k in ("epoch", "env_steps", "episodes", "updates"))
+        elapsed, gq_initialised = float(state["elapsed"]), bool(state["gq_initialised"])
+    progress = CSVLog(os.path.join(out_dir, "progress.csv"), progress_fields(config), truncate_after=epoch if epoch else -1, key="epoch")
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            ckpt_path,
+            {
+                "agent": agent.agent_state(),
+                "optimizer": optimizer.state_dict(),
+                "buffers": buffers.state_dict(),
+                "epoch": epoch,
+                "env_steps": env_steps,
+                "episodes": episodes,
+                "updates": updates,
+                "numpy_rng": numpy_rng_state(rng),
+                "torch_rng": torch_rng_state(gen),
+                "elapsed": elapsed,
+                "gq_initialised": gq_initialised,
+            },
+        )
+
+    def skill_policy(obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return skills.act(obs, z)
+
+    def collect(modes: list[str]) -> list[tuple[int, str, EpisodeResult]]:
+        """One episode per (mode, task) in one lockstep batch; modes are "prior" or "post"."""
+        jobs = [(k, m) for m in modes for k in task_ids]
+        with torch.no_grad():
+            contexts = torch.randn((len(jobs), config.context_dim), generator=gen).to(dev)  # prior mode: c ~ N(0, I)
+            post = [j for j, (_, m) in enumerate(jobs) if m == "post"]
+            if post:
+                sets = torch.stack([buffers.encoder_set(jobs[j][0], config.posterior_transitions, gen) for j in post])
+                _, _, cm, cls = agent.context_dist(sets)
+                contexts[post] = rsample(cm, cls, gen)
+
+        def high_policy(obs: torch.Tensor, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+            return agent.policy_dist(obs, contexts[torch.as_tensor(idx, device=dev)])
+
+        seeds = rng.integers(0, 2**31 - 1, size=len(jobs)).tolist()
+        results = collect_episodes(
+            envs[: len(jobs)], high_policy, skill_policy, seeds, skill_cfg.horizon, config.latent_bound,
+            [{"task_id": k} for k, _ in jobs], max_steps=config.max_episode_steps, device=dev,
+        )  # fmt: skip
+        return [(k, m, r) for (k, m), r in zip(jobs, results)]
+
+    def sample_batch() -> UpdateBatch:
+        """Tasks for one update (prior mode first), their conditioning sets, actor-critic batches, triplets."""
+        def pick(k: int) -> np.ndarray:
+            return rng.choice(n_tasks, size=k, replace=k > n_tasks) if k > 0 else np.zeros(0, dtype=np.int64)
+
+        prior_tasks, post_tasks = pick(config.prior_tasks_per_update), pick(config.posterior_tasks_per_update)
+        feat = agent.feature_dim
+
+        def sets(tasks: np.ndarray, n: int) -> torch.Tensor:
+            if len(tasks) == 0:
+                return torch.zeros((0, n, feat), device=dev)
+            return torch.stack([buffers.encoder_set(int(k), n, gen) for k in tasks])
+
+        prior_sets, post_sets = sets(prior_tasks, config.prior_transitions), sets(post_tasks, config.posterior_transitions)
+        rows = [buffers.ac[int(k)].sample(config.batch_per_task, gen) for k in np.concatenate([prior_tasks, post_tasks])]
+        triplets = None
+        if config.contrastive and sampler is not None:
+            a, p, n, _ = sampler.batch(config.contrastive_batch, rng, device=dev)
+            triplets = (a, p, n)
+        return UpdateBatch(
+            prior_sets, post_sets,
+            torch.stack([b.obs for b in rows]), torch.stack([b.actions for b in rows]), torch.stack([b.rewards for b in rows]),
+            torch.stack([b.next_obs for b in rows]), torch.stack([b.terminated for b in rows]), triplets,
+            tuple(torch.stack([b.prior[i] for b in rows]) for i in range(4)),  # type: ignore[index]
+        )  # fmt: skip
+
+    from tqdm.auto import tqdm
+
+    stop_at = config.epochs if max_epochs is None else min(config.epochs, max_epochs)
+    bar = tqdm(total=config.epochs, initial=epoch, disable=not progress_bar, desc=f"meta-train ({config.method})", unit="epoch")
+    t_start = time.perf_counter() - elapsed
+    last_row: dict[str, Any] = {}
+    try:
+        # ---- warm-up: prior-mode episodes of the initial policy fill every buffer
+        if epoch == 0 and len(buffers.ac[0]) == 0:
+            agent.eval()
+            for k, _m, ep in collect(["prior"] * max(config.warmup_episodes, 1)):
+                buffers.add(k, ep, to_encoder=True)
+                env_steps += ep.length
+                episodes += 1
+
+        while epoch < stop_at:
+            # ---- collect: prior-mode and posterior-mode episodes of every task, in one lockstep batch
+            agent.eval()
+            results = collect(["prior"] * config.prior_episodes + ["post"] * config.posterior_episodes)
+            new_transitions = 0
+            for k, m, ep in results:
+                buffers.add(k, ep, to_encoder=(m == "prior"))
+                env_steps += ep.length
+                episodes += 1
+                new_transitions += ep.high_level_steps
+            sampler = TwoStageSampler(buffers.enc, config.contrastive_segment, config.contrastive_subsample) if config.contrastive else None
+            if sampler is not None and sum(int((lens >= config.contrastive_subsample).any()) for lens in sampler.lengths) < 2:
+                sampler = None  # fewer than two tasks with a long enough trajectory: no triplets yet
+
+            # ---- update
+            agent.train()
+            per_update = (config.prior_tasks_per_update + config.posterior_tasks_per_update) * config.batch_per_task
+            n_updates = config.updates_per_epoch or max(1, math.ceil(config.reuse_rate * new_transitions / per_update))
+            sums: dict[str, torch.Tensor] = {}
+            ctx_counts = torch.zeros(max(config.context_codes, 1), dtype=torch.long)
+            skill_counts = torch.zeros(max(config.skill_codes, 1), dtype=torch.long)
+            for _ in range(n_updates):
+                batch = sample_batch()
+                if config.gqvae and config.gq_data_init and not gq_initialised:
+                    _restart_codes(agent, batch, None, None, gen, initial=True)
+                    gq_initialised = True
+                stats = meta_losses(agent, batch, gen)
+                optimizer.zero_grad(set_to_none=True)
+                stats.pop("total").backward()
+                optimizer.step()
+                with torch.no_grad():
+                    torch._foreach_lerp_(list(agent.critic_target.parameters()), list(agent.critic.parameters()), config.tau)
+                updates += 1
+                if config.has_context_gq:
+                    ctx_counts += torch.bincount(stats.pop("_context_indices").reshape(-1).cpu(), minlength=config.context_codes)
+                if config.has_skill_gq:
+                    skill_counts += torch.bincount(stats.pop("_skill_indices").reshape(-1).cpu(), minlength=config.skill_codes)
+                for key, value in stats.items():
+                    sums[key] = sums.get(key, 0.0) + value.detach()
+            if config.gqvae and (config.context_restart_dead or config.skill_restart_dead):
+                _restart_codes(agent, batch, ctx_counts, skill_counts, gen)
+            epoch += 1
+
+            # ---- progress row
+            def mean_of(mode: Optional[str], attr: str, results: list[tuple[int, str, EpisodeResult]] = results) -> float:
+                vals = [float(getattr(ep, attr)) for _, m, ep in results if mode is None or m == mode]
+                return float(np.mean(vals)) if vals else float("nan")
+
+            main_mode = "post" if config.posterior_episodes > 0 else "prior"
+            elapsed = time.perf_counter() - t_start
+            row: dict[str, Any] = {
+                "epoch": epoch, "env_steps": env_steps, "episodes": episodes, "updates": updates,
+                "train_return": mean_of(main_mode, "ret"), "train_success": mean_of(main_mode, "success"),
+                "prior_return": mean_of("prior", "ret"), "prior_success": mean_of("prior", "success"),
+                "posterior_return": mean_of("post", "ret"), "posterior_success": mean_of("post", "success"),
+                **{k: float(v) / n_updates for k, v in sums.items()},
+                "time_s": round(elapsed, 3),
+            }  # fmt: skip
+            if config.has_context_gq:
+                row.update(_usage(ctx_counts, "context_"))
+            if config.has_skill_gq:
+                row.update(_usage(skill_counts, "skill_"))
+            progress.write(row)
+            last_row = row
+            bar.update(1)
+            bar.set_postfix(success=f"{row['train_success']:.2f}", critic=f"{row['loss/critic']:.3g}")
+            if epoch % config.checkpoint_every == 0 or epoch == stop_at:
+                checkpoint()
+    finally:
+        bar.close()
+        for env in envs:
+            env.close()
+    return MetaTrainResult(out_dir=out_dir, epoch=epoch, total_epochs=config.epochs, last_row=last_row)
+
+
+@torch.no_grad()
+def _restart_codes(
+    agent: MetaAgent,
+    batch: UpdateBatch,
+    ctx_counts: Optional[torch.Tensor],
+    skill_counts: Optional[torch.Tensor],
+    generator: torch.Generator,
+    initial: bool = False,
+) -> None:
+    """Move codes with a zero count onto random encoder outputs of ``batch`` (``None`` = every code).
+
+    ``initial=True`` is the data-dependent initialisation of the first update; it leaves skill codes
+    in the prior's frame alone (they keep their spread around the prior, as policy outputs start at ~0).
+    """
+    sets = [s for s in (batch.prior_sets, batch.post_sets) if s.shape[0] > 0]
+    outs = [agent.encoder(s) for s in sets]
+    mean, log_std = torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
+    c = agent.config
+    if agent.context_gq is not None and (initial or c.context_restart_dead):
+        counts = torch.zeros(agent.context_gq.num_codes) if ctx_counts is None else ctx_counts
+        agent.context_gq.codebook.restart_dead_codes_(counts, mean, log_std, generator)
+    if agent.skill_gq is None or (initial and c.skill_code_frame == "prior") or not (initial or c.skill_restart_dead):
+        return
+    T, B = batch.obs.shape[:2]
+    ctx = mean[:, None, :].expand(T, B, -1)
+    pm, pls = batch.prior[:2] if batch.prior is not None else agent.prior(batch.obs)
+    sm, sls = agent.skill_to_code_frame(*agent.policy(batch.obs, ctx, pm, pls), pm, pls)
+    counts = torch.zeros(agent.skill_gq.num_codes) if skill_counts is None else skill_counts
+    agent.skill_gq.codebook.restart_dead_codes_(counts, sm, sls, generator)

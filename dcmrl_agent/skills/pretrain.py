@@ -1,0 +1,215 @@
+"""SPiRL-style skill pre-training with a closed-loop skill policy (the SiMPL / DCMRL skill stage).
+
+From an offline Minari dataset of complete episodes, sample H-step chunks ``(s_0..s_{H-1},
+a_0..a_{H-1})`` that stay inside one episode and train jointly:
+
+* the skill encoder ``q(z | s, a)``: a 1-layer LSTM over the chunk -> diagonal Gaussian;
+* the closed-loop skill policy ``pi(a_t | s_t, z)``: an MLP, behaviour cloning of every action of
+  the chunk from its state and the chunk's ``z ~ q`` (reparameterised);
+* ``beta * KL(q || N(0, I))``;
+* the skill prior ``p(z | s_0)``: an MLP trained by ``KL(sg[q] || p)`` (no gradient into ``q``).
+
+Loss scale (documented because ``beta`` is tuned against it): the reconstruction term is the
+squared error summed over action dimensions, averaged over batch and time (``policy_loss="mse"``,
+the reference's unit-variance Gaussian decoder up to a factor 1/2 and a constant), or the Gaussian
+negative log-likelihood with the same reduction (``"gaussian"``); the KL terms are summed over the
+latent dimensions and averaged over the batch.
+
+:func:`pretrain_skills` is the training loop (CleanRL style, top to bottom). A run directory holds
+``config.json``, ``progress.csv`` and ``checkpoint.pt``; a run resumes exactly (model, optimiser,
+both random generators, step, running averages) from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+from typing import Any, Optional
+
+import numpy as np
+import torch
+from torch import nn
+
+from dcmrl_agent.common.checkpoint import (
+    CHECKPOINT_NAME,
+    check_same_run,
+    load_checkpoint,
+    numpy_rng_state,
+    refuse_existing_run,
+    save_checkpoint,
+    save_config_json,
+    set_numpy_rng_state,
+    set_torch_rng_state,
+    torch_rng_state,
+)
+from dcmrl_agent.common.config import SkillConfig, to_dict
+from dcmrl_agent.common.nets import (
+    init_params_,
+)
+from dcmrl_agent.common.utils import CSVLog, resolve_device
+from dcmrl_agent.skills.data import ChunkSampler, load_episodes, split_episodes
+from dcmrl_agent.skills.model import STAGE, SkillModel
+
+PROGRESS_FIELDS = (
+    "step",
+    "epoch",
+    "train_loss",
+    "train_rec",
+    "train_kl",
+    "train_prior_kl",
+    "val_rec_mse",
+    "val_kl",
+    "val_prior_kl",
+    "time_s",
+)
+
+
+# ----------------------------------------------------------------------------------- run helpers
+def _run_record(config: SkillConfig, dataset_id: str, seed: int) -> dict[str, Any]:
+    return {"stage": STAGE, "dataset_id": dataset_id, "seed": seed, "config": to_dict(config)}
+
+
+@dataclass(frozen=True)
+class SkillTrainResult:
+    """What :func:`pretrain_skills` returns."""
+
+    out_dir: str
+    step: int
+    total_steps: int
+    last_metrics: dict[str, float]
+
+
+# --------------------------------------------------------------------------------- training loop
+def pretrain_skills(
+    config: SkillConfig,
+    dataset_id: str,
+    out_dir: str | os.PathLike[str],
+    seed: int = 0,
+    device: str | torch.device = "auto",
+    resume: bool = False,
+    max_steps: Optional[int] = None,
+    progress_bar: bool = True,
+) -> SkillTrainResult:
+    """Pre-train skills on ``dataset_id``; write ``config.json``, ``progress.csv``, ``checkpoint.pt`` under ``out_dir``.
+
+    Args:
+        config: the skill config (see :mod:`dcmrl_agent.common.config`).
+        dataset_id: a Minari dataset id (found under ``MINARI_DATASETS_PATH``).
+        out_dir: the run directory (created if needed).
+        seed: seeds the validation split, the network initialisation, chunk sampling and the
+            reparameterisation noise.
+        device: ``"auto"``, ``"cpu"``, ``"cuda"``...
+        resume: continue the run in ``out_dir`` from its checkpoint (a fresh start if it has none).
+            Without it an existing run in ``out_dir`` is an error.
+        max_steps: stop (with a checkpoint) once this many steps are done in total, before the
+            configured end; used to split a run in pieces.
+        progress_bar: show a tqdm bar.
+
+    Raises:
+        FileExistsError: ``out_dir`` already holds a run and ``resume`` is False.
+        CheckpointError: resuming a run whose config, dataset or seed differ, or whose checkpoint is unreadable.
+        DatasetError: the dataset does not fit the config.
+    """
+    out_dir = os.fspath(out_dir)
+    dev = resolve_device(device)
+    ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
+    record = _run_record(config, dataset_id, seed)
+    os.makedirs(out_dir, exist_ok=True)
+    has_run = refuse_existing_run(out_dir, resume)
+    if has_run:
+        check_same_run(out_dir, record)
+    save_config_json(out_dir, record)
+
+    # ---- data: episodes -> train / validation chunk samplers
+    episodes = load_episodes(dataset_id, config)
+    train_idx, val_idx = split_episodes(len(episodes), config.val_fraction, seed)
+    train = ChunkSampler(episodes.subset(train_idx), config.horizon)
+    val = ChunkSampler(episodes.subset(val_idx), config.horizon)
+    val_rng = np.random.default_rng([seed, 0xDA7A])
+    n_val = len(val) if config.val_chunks <= 0 else min(config.val_chunks, len(val))
+    val_obs, val_act = (torch.as_tensor(x, device=dev) for x in val.chunks(np.sort(val_rng.choice(len(val), n_val, replace=False))))
+    steps_per_epoch = config.steps_per_epoch or max(1, len(train) // config.batch_size)
+    total_steps = max(1, math.ceil(config.epochs * steps_per_epoch))
+
+    # ---- model, optimiser, generators (all from the seed)
+    torch_gen = torch.Generator().manual_seed(seed)
+    model = init_params_(SkillModel(config), torch_gen).to(dev)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    rng = np.random.default_rng(seed)
+    step = 0
+    sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior_kl": 0.0}
+    count = 0
+    elapsed = 0.0
+    metrics: dict[str, float] = {}
+    if has_run and os.path.exists(ckpt_path):
+        state = load_checkpoint(ckpt_path, ["model", "optimizer", "step", "numpy_rng", "torch_rng", "sums", "count"], map_location=dev)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        set_numpy_rng_state(rng, state["numpy_rng"])
+        set_torch_rng_state(torch_gen, state["torch_rng"])
+        step, sums, count = int(state["step"]), dict(state["sums"]), int(state["count"])
+        elapsed = float(state.get("elapsed", 0.0))
+        metrics = dict(state.get("metrics", {}))
+    progress = CSVLog(os.path.join(out_dir, "progress.csv"), PROGRESS_FIELDS, truncate_after=step if step else -1)
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            ckpt_path,
+            {
+                "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "step": step,
+                "numpy_rng": numpy_rng_state(rng),
+                "torch_rng": torch_rng_state(torch_gen),
+                "sums": sums,
+                "count": count,
+                "elapsed": elapsed,
+                "metrics": metrics,
+                "total_steps": total_steps,
+            },
+        )
+
+    from tqdm.auto import tqdm
+
+    stop_at = total_steps if max_steps is None else min(total_steps, max_steps)
+    bar = tqdm(total=total_steps, initial=step, disable=not progress_bar, desc="pretrain-skills", unit="step")
+    t_start = time.perf_counter() - elapsed
+    if step == 0:  # the untrained model's validation numbers: row 0 of progress.csv
+        model.eval()
+        progress.write({"step": 0, "epoch": 0.0, **model.validation_metrics(val_obs, val_act), "time_s": 0.0})
+    try:
+        while step < stop_at:
+            # ---- one gradient step on a batch of chunks
+            model.train()
+            obs_np, act_np = train.sample(config.batch_size, rng)
+            obs, act = torch.as_tensor(obs_np, device=dev), torch.as_tensor(act_np, device=dev)
+            losses = model.losses(obs, act, torch_gen)
+            optimizer.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            if config.grad_clip > 0:
+                nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            optimizer.step()
+            step += 1
+            for k in sums:
+                sums[k] += losses[k].item()
+            count += 1
+            bar.update(1)
+
+            # ---- evaluation on the held-out episodes, progress row
+            if step % config.eval_every == 0 or step == total_steps:
+                model.eval()
+                metrics = {f"train_{k}": v / max(count, 1) for k, v in sums.items()}
+                metrics.update(model.validation_metrics(val_obs, val_act))
+                elapsed = time.perf_counter() - t_start
+                progress.write({"step": step, "epoch": step / steps_per_epoch, **metrics, "time_s": round(elapsed, 3)})
+                bar.set_postfix(val_rec=f"{metrics['val_rec_mse']:.4f}", val_prior_kl=f"{metrics['val_prior_kl']:.3f}")
+                sums = dict.fromkeys(sums, 0.0)
+                count = 0
+            if step % config.checkpoint_every == 0 or step == stop_at:
+                elapsed = time.perf_counter() - t_start
+                checkpoint()
+    finally:
+        bar.close()
+    return SkillTrainResult(out_dir=out_dir, step=step, total_steps=total_steps, last_metrics=dict(metrics))
