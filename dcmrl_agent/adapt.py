@@ -78,10 +78,19 @@ class AdaptConfig:
     episodes: int = 500
     #: cap on low-level steps per episode (0 = the env's own limit)
     max_episode_steps: int = 0
-    #: KL(pi || prior) the learnable coefficient steers toward (0.1 maze, 2 kitchen)
-    target_kl: float = 0.1
+    #: KL(pi || prior) the learnable coefficient steers toward (the code: 1 maze, 5 kitchen; the
+    #: paper's appendix: 0.1 maze, 2 kitchen)
+    target_kl: float = 1.0
+    #: clamp of the critic target's KL term (the code: 5 maze, 20 kitchen); 0 = the meta-training value
+    kl_clip: float = 5.0
     #: initial KL coefficient; 0 = the meta-trained posterior-mode coefficient
     init_kl_coef: float = 0.0
+    #: the coefficient only ever rises (the code's ``increasing_alpha=True``); False = it also falls
+    kl_coef_increase_only: bool = True
+    #: fine-tuning starts with an empty buffer (the code); True = the conditioning episodes go in too
+    buffer_includes_conditioning: bool = False
+    #: updates start once the buffer holds this many transitions (the code: 256, one batch)
+    learning_starts: int = 256
     lr: float = 3e-4
     #: minibatch size of one update
     batch_size: int = 256
@@ -97,7 +106,7 @@ class AdaptConfig:
 def _adapt_paper(domain: str) -> AdaptConfig:
     if domain == "maze":
         return AdaptConfig()
-    return AdaptConfig(domain="kitchen", episodes=200, target_kl=2.0, buffer_size=3_000)
+    return AdaptConfig(domain="kitchen", episodes=200, target_kl=5.0, kl_clip=20.0, buffer_size=3_000)
 
 
 def _adapt_quick(domain: str) -> AdaptConfig:
@@ -106,7 +115,8 @@ def _adapt_quick(domain: str) -> AdaptConfig:
 
 def _adapt_smoke(domain: str) -> AdaptConfig:
     return dataclasses.replace(
-        _adapt_paper(domain), condition_episodes=2, episodes=2, max_episode_steps=60, batch_size=16, buffer_size=500
+        _adapt_paper(domain), condition_episodes=2, episodes=2, max_episode_steps=60, batch_size=16, buffer_size=500,
+        learning_starts=1,
     )
 
 
@@ -254,9 +264,10 @@ def adapt(
 
     # ---- 3. fine-tuning: KL-regularised SAC with the context fixed
     buffer = ReplayBuffer(agent.obs_dim, agent.latent_dim, config.buffer_size, dev, prior=agent.prior)
-    for ep in cond:
+    for ep in cond if config.buffer_includes_conditioning else []:
         if ep.high_level_steps:
             buffer.add_batch(ep.obs, ep.skills, ep.rewards, ep.next_obs, ep.terminated)
+    kl_clip = config.kl_clip if config.kl_clip > 0 else None
     agent.requires_grad_(False)
     trained = [agent.policy, agent.critic]
     if config.finetune_skill_codebook and agent.skill_gq is not None:
@@ -283,9 +294,10 @@ def adapt(
             alpha = log_alpha.detach().exp().reshape(1, 1)
             out = actor_critic_losses(
                 agent, b.obs[None], b.actions[None], b.rewards[None], b.next_obs[None], b.terminated[None], ctx_row, alpha, gen,
-                prior=tuple(x[None] for x in b.prior),  # type: ignore[union-attr]
+                prior=tuple(x[None] for x in b.prior), kl_clip=kl_clip,  # type: ignore[union-attr]
             )
-            loss = out["critic"] + out["actor"] + log_alpha * (config.target_kl - out["kl"].mean())
+            gap = config.target_kl - out["kl"].mean()
+            loss = out["critic"] + out["actor"] + log_alpha * (gap.clamp(max=0.0) if config.kl_coef_increase_only else gap)
             if "skill_gq" in out and config.finetune_skill_codebook:
                 loss = loss + gq_loss(out["skill_gq"], meta_cfg.skill_gq_weight, meta_cfg.skill_commitment_weight, meta_cfg.gq_mu)
             optimizer.zero_grad(set_to_none=True)
@@ -322,7 +334,7 @@ def adapt(
         write(ep, False)
         if ep.high_level_steps:
             buffer.add_batch(ep.obs, ep.skills, ep.rewards, ep.next_obs, ep.terminated)
-        if len(buffer) > 0:
+        if len(buffer) >= max(config.learning_starts, 1):
             update(ep.high_level_steps * config.gradient_steps)
         if (i + 1) % config.checkpoint_every == 0 or i + 1 == config.episodes:
             checkpoint()

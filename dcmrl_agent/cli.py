@@ -32,7 +32,8 @@ def _domain_of(name: str) -> str:
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="quick", help="smoke (seconds), quick (CPU minutes) or paper (default: quick)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--out", default=None, help="run directory (required unless --print-config)")
+    p.add_argument("--print-config", action="store_true", help="print the resolved configuration as JSON and exit")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda (default auto)")
     p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = torch's default)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -54,6 +55,14 @@ def _meta_args(p: argparse.ArgumentParser, switches: bool) -> None:
             "--execute-codes", action="store_true",
             help="the critic, actor and collector use the matched codes (default: the encoders' own Gaussians, clustered by the GQ-VAEs)",
         )  # fmt: skip
+        p.add_argument(
+            "--no-goal-forcing", action="store_true",
+            help="no goal-transition forcing (the DCMRL code puts one stored goal-reaching transition in every task's batch)",
+        )  # fmt: skip
+        p.add_argument(
+            "--contrastive-sampler", choices=("code", "two-stage"), default=None,
+            help="how triplet sets are drawn: code (the public DCMRL code, default) or two-stage (the paper's reading)",
+        )  # fmt: skip
     _add_common(p)
 
 
@@ -61,7 +70,9 @@ def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
     """Register ``meta-train``, ``adapt`` (on ``sub``) and ``simpl`` (on the ``baseline`` subparsers)."""
     m = sub.add_parser("meta-train", help="DCMRL meta-training on a family of tasks (switches give the ablations and SiMPL)")
     _meta_args(m, switches=True)
-    s = baseline_sub.add_parser("simpl", help="SiMPL meta-training: DCMRL's code path with contrastive contexts and GQ-VAEs off")
+    s = baseline_sub.add_parser(
+        "simpl", help="SiMPL meta-training: DCMRL's code path with its additions off (triplet loss, GQ-VAEs, goal forcing)"
+    )
     _meta_args(s, switches=False)
     a = sub.add_parser("adapt", help="meta-testing: condition a meta-trained policy on a target task, then fine-tune it")
     a.add_argument("--meta", required=True, help="a meta-train (or baseline simpl) run directory")
@@ -131,6 +142,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _print_config(config: Any, preset: Optional[str]) -> int:
+    """``--print-config``: the resolved configuration as JSON on stdout."""
+    import json
+
+    from dcmrl_agent.common.config import to_dict
+
+    print(json.dumps({"type": type(config).__name__, "preset": preset, **to_dict(config)}, indent=2))
+    return 0
+
+
 # ------------------------------------------------------------------------------ pretrain-skills
 def _pretrain(args: argparse.Namespace) -> int:
     from dcmrl_agent.common.config import SkillConfig, load_config, skill_preset
@@ -138,6 +159,8 @@ def _pretrain(args: argparse.Namespace) -> int:
 
     domain = args.domain or _domain_of(args.dataset)
     config = load_config(SkillConfig, args.config) if args.config else skill_preset(args.preset, domain)
+    if args.print_config:
+        return _print_config(config, None if args.config else args.preset)
     result = pretrain_skills(
         config, args.dataset, args.out, seed=args.seed, device=args.device, resume=args.resume, progress_bar=not args.no_progress
     )
@@ -150,9 +173,18 @@ def _pretrain(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------ baselines
+def _baseline_config(args: argparse.Namespace) -> Any:
+    from dcmrl_agent.common.config import baseline_preset
+    from dcmrl_agent.common.envs import domain_of_env
+
+    return baseline_preset(args.preset, domain_of_env(args.env))
+
+
 def _baseline_spirl(args: argparse.Namespace) -> int:
     from dcmrl_agent.baselines.spirl import run_spirl
 
+    if args.print_config:
+        return _print_config(_baseline_config(args), args.preset)
     r = run_spirl(
         args.env, args.task, args.skills, args.out, episodes=args.episodes, preset=args.preset, seed=args.seed,
         device=args.device, resume=args.resume, checkpoint_every=args.checkpoint_every,
@@ -164,6 +196,8 @@ def _baseline_spirl(args: argparse.Namespace) -> int:
 def _baseline_sac(args: argparse.Namespace) -> int:
     from dcmrl_agent.baselines.sac import run_sac
 
+    if args.print_config:
+        return _print_config(_baseline_config(args), args.preset)
     r = run_sac(
         args.env, args.task, args.out, episodes=args.episodes, preset=args.preset, seed=args.seed,
         device=args.device, resume=args.resume, checkpoint_every=args.checkpoint_every,
@@ -178,12 +212,12 @@ def _baseline_sac(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------- meta-train, simpl, adapt
 def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
     from dcmrl_agent.common.envs import domain_of_env
-    from dcmrl_agent.meta.config import meta_preset, with_switches
+    from dcmrl_agent.meta.config import meta_preset, simpl_config, with_switches
     from dcmrl_agent.meta.train import meta_train
 
     config = meta_preset(args.preset, domain_of_env(args.env))
     if simpl:
-        config = with_switches(config, contrastive=False, gqvae=False, epochs=args.epochs)
+        config = with_switches(simpl_config(config), epochs=args.epochs)
     else:
         config = with_switches(
             config,
@@ -194,7 +228,11 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
             skill_codes=args.skill_codes,
             epochs=args.epochs,
             execute_codes=True if args.execute_codes else None,
+            goal_forcing=False if args.no_goal_forcing else None,
+            contrastive_sampler=args.contrastive_sampler,
         )
+    if args.print_config:
+        return _print_config(config, args.preset)
     result = meta_train(
         config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,
         max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset,
@@ -216,6 +254,8 @@ def _adapt(args: argparse.Namespace) -> int:
 
     preset = args.preset or load_config_json(args.meta).get("preset") or "quick"
     config = adapt_config_from(preset, domain_of_env(args.env), args.condition_episodes, args.episodes)
+    if args.print_config:
+        return _print_config(config, preset)
     result = adapt(
         config, args.meta, args.env, args.task, args.out, seed=args.seed, device=args.device,
         progress_bar=not args.no_progress, resume=args.resume,
@@ -268,7 +308,10 @@ def _evaluate_kitchen_skills(args: argparse.Namespace) -> int:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of the ``dcmrl`` console script; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if hasattr(args, "print_config") and not args.print_config and args.out is None:
+        parser.error("the following arguments are required: --out")
     if getattr(args, "threads", 0):
         import torch
 

@@ -246,3 +246,29 @@ def test_shared_episode_checks_on_hand_made_episodes():
     assert common.check_episode_arrays(Ep(nan, act), 4, 2) == (["episode 7: non-finite values"], False)
     problems, usable = common.check_episode_arrays(Ep(obs, np.full((3, 2), 1.5, np.float32), np.ones(3)), 4, 2)
     assert usable and len(problems) == 2 and "actions out of [-1, 1]" in problems[0] and "non-zero rewards" in problems[1]
+
+
+def test_no_episode_ends_inside_a_target_success_disc(datasets):
+    """Goals are excluded by the success radius plus the end tolerance, so no episode ends at a target."""
+    from dcmrl_envs.datasets.maze import target_visits
+
+    cfg = MazeDatasetConfig(episodes=40, seed=0)
+    assert cfg.exclusion_radius == pytest.approx(1.0 + cfg.goal_radius)
+    generate_maze_dataset(cfg, "dcmrl/targets-v0", progress=False)
+    data = minari.load_dataset("dcmrl/targets-v0")
+    ended, passed, n = target_visits(data)
+    assert n == 40 and ended == 0 and passed >= ended
+    targets = np.asarray(family_goals("target"), dtype=float)
+    for ep in data.iterate_episodes():
+        assert np.linalg.norm(targets - ep.observations[-1, :2], axis=1).min() >= 1.0
+
+
+def test_check_reports_episodes_that_end_at_a_target_goal(datasets):
+    """With the old 1.0 exclusion some episodes end inside a target disc: check names them."""
+    from dcmrl_envs.datasets.maze import target_visits
+
+    generate_maze_dataset(MazeDatasetConfig(episodes=60, seed=0, exclusion_radius=0.0), "dcmrl/near-v0", progress=False)
+    data = minari.load_dataset("dcmrl/near-v0")
+    ended, _, _ = target_visits(data)
+    problems = [p for p in check_maze_dataset(data) if "a solved target task" in p]
+    assert ended > 0 and len(problems) == ended

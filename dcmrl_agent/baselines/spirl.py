@@ -65,7 +65,7 @@ def run_spirl(
     state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=dev) if has_run and os.path.exists(ckpt_path) else None
     low = make_task_env(env_id, task, config.max_episode_steps)
     env = SkillEnv(low, TorchSkillPolicy(model, dev), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
-    agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.sac, prior=model.prior, device=dev, seed=seed)
+    agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.spirl, prior=model.prior, device=dev, seed=seed)
     fields = episode_fields(env_id)
     csv_path = os.path.join(out_dir, "episodes.csv")
     log = CSVLog(csv_path, fields, truncate_after=(int(state["episodes"]) if state else 0) - 1, key="episode")

@@ -107,6 +107,9 @@ class SACConfig:
     learn_kl_coef: bool = True
     #: the KL term in the actor loss and in the target is clamped to this value (SiMPL; 0 = no clamp)
     kl_clip: float = 5.0
+    #: the policy is a residual on the skill prior (SiMPL's SPiRL baseline: mean = prior mean +
+    #: MLP, log-std = prior log-std + MLP, starting near the prior); False = a plain Gaussian MLP
+    residual_policy: bool = False
     #: clamp of the policy's log-std
     log_std_min: float = -10.0
     log_std_max: float = 2.0
@@ -116,8 +119,11 @@ class SACConfig:
 class BaselineConfig:
     """Settings of ``dcmrl baseline {spirl,sac}``: the RL loop around the agent."""
 
-    #: high-level (SPiRL) or low-level (SAC) learner settings
+    #: the low-level learner of ``baseline sac`` (SB3's SAC reads the sizes, learning rate, buffer,
+    #: batch, tau, gamma, gradient steps)
     sac: SACConfig = field(default_factory=SACConfig)
+    #: the high-level learner of ``baseline spirl`` (KL-SAC over skills; SiMPL's SPiRL baseline)
+    spirl: SACConfig = field(default_factory=lambda: SACConfig(residual_policy=True, target_kl=1.0, init_kl_coef=0.05, kl_clip=10.0))
     #: clip the skill latent to [-latent_bound, latent_bound] in the skill env (its action space)
     latent_bound: float = 4.0
     #: number of training episodes
@@ -185,16 +191,25 @@ def _sac_smoke(domain: str) -> SACConfig:
     )
 
 
+def _spirl_as_simpl(sac: SACConfig, domain: str) -> SACConfig:
+    """SiMPL's SPiRL baseline: a residual policy on the prior; maze target KL 1, initial coefficient
+    0.05, KL clip 10; kitchen target KL 5, initial coefficient 1 (clip not stated there: 20, its
+    fine-tuning value)."""
+    if domain == "maze":
+        return dataclasses.replace(sac, residual_policy=True, target_kl=1.0, init_kl_coef=0.05, kl_clip=10.0)
+    return dataclasses.replace(sac, residual_policy=True, target_kl=5.0, init_kl_coef=1.0, kl_clip=20.0)
+
+
 def _baseline_paper(domain: str) -> BaselineConfig:
-    return BaselineConfig(sac=_sac_paper(domain), episodes=500 if domain == "maze" else 200)
+    return BaselineConfig(sac=_sac_paper(domain), spirl=_spirl_as_simpl(_sac_paper(domain), domain), episodes=500 if domain == "maze" else 200)
 
 
 def _baseline_quick(domain: str) -> BaselineConfig:
-    return BaselineConfig(sac=_sac_quick(domain), episodes=50 if domain == "maze" else 20)
+    return BaselineConfig(sac=_sac_quick(domain), spirl=_spirl_as_simpl(_sac_quick(domain), domain), episodes=50 if domain == "maze" else 20)
 
 
 def _baseline_smoke(domain: str) -> BaselineConfig:
-    return BaselineConfig(sac=_sac_smoke(domain), episodes=2, max_episode_steps=100)
+    return BaselineConfig(sac=_sac_smoke(domain), spirl=_spirl_as_simpl(_sac_smoke(domain), domain), episodes=2, max_episode_steps=100)
 
 
 _PRESET_TABLE: dict[type, dict[str, Callable[[str], Any]]] = {

@@ -124,6 +124,33 @@ class GaussianMLP(nn.Module):
         return diag_gaussian(*self(x))
 
 
+class ResidualSkillPolicy(nn.Module):
+    """``pi(z | s, c)``: a Gaussian residual on the skill prior ``p(z | s)`` (SiMPL's policy; ``c`` may be empty).
+
+    ``mean = prior_mean + delta_mean(s, c)``, ``log_std = clamp(prior_log_std + delta_log_std(s, c))``.
+    Its owner scales the last layer to 1/100 after initialisation (:meth:`start_near_prior_`), so
+    the initial policy is close to the prior.
+    """
+
+    def __init__(self, obs_dim: int, context_dim: int, latent_dim: int, hidden: Sequence[int], log_std_min: float, log_std_max: float) -> None:
+        super().__init__()
+        self.body = mlp(obs_dim + context_dim, hidden)
+        self.head = GaussianHead(hidden[-1] if hidden else obs_dim + context_dim, latent_dim, -1e9, 1e9)
+        self.log_std_min, self.log_std_max = float(log_std_min), float(log_std_max)
+
+    def forward(
+        self, obs: torch.Tensor, context: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        d_mean, d_log_std = self.head(self.body(torch.cat([obs, context], -1)))
+        return prior_mean + d_mean, (prior_log_std + d_log_std).clamp(self.log_std_min, self.log_std_max)
+
+    @torch.no_grad()
+    def start_near_prior_(self, scale: float = 0.01) -> None:
+        """Scale the last layer so the initial residual is small (the policy starts near the prior)."""
+        self.head.linear.weight.mul_(scale)
+        self.head.linear.bias.mul_(scale)
+
+
 # ------------------------------------------------------------------------------------- ensembles
 class EnsembleLinear(nn.Module):
     """``n`` independent linear layers applied as one batched matrix multiply.

@@ -25,15 +25,19 @@ def actor_critic_losses(
     alpha: torch.Tensor,
     generator: torch.Generator,
     prior: Optional[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = None,
+    kl_clip: Optional[float] = None,
 ) -> dict[str, torch.Tensor]:
     """KL-regularised SAC losses over skills, for ``T`` tasks of ``B`` transitions each.
 
     Args:
         obs, skills, next_obs: ``(T, B, .)``; ``rewards``, ``terminated``: ``(T, B, 1)``.
-        context: ``(T, ctx)``; the critic sees it with gradient (it trains the encoder), the actor detached.
+        context: ``(T, ctx)`` one context per task, or ``(T, B, ctx)`` one per transition (the public
+            code's per-transition samples); the critic sees it with gradient (it trains the
+            encoder), the actor detached.
         alpha: ``(T, 1)`` the policy KL coefficient of each task (no gradient).
         prior: the skill prior's ``(mean, log_std)`` of ``obs`` and of ``next_obs`` when the replay
             buffer cached them (:attr:`~dcmrl_agent.rl.replay.Batch.prior`); ``None`` = evaluate the prior.
+        kl_clip: clamp of the critic target's KL term; ``None`` = the agent config's ``kl_clip``.
 
     Returns:
         ``critic``, ``actor``, ``kl`` (``(T,)`` mean KL(pi || prior) per task, detached), ``q``, and,
@@ -42,7 +46,7 @@ def actor_critic_losses(
     """
     c = agent.config
     T, B = obs.shape[:2]
-    ctx = context[:, None, :].expand(T, B, context.shape[-1])
+    ctx = context[:, None, :].expand(T, B, context.shape[-1]) if context.dim() == 2 else context
     ctx_d = ctx.detach()
     if prior is not None:
         pm_now, pls_now, pm_next, pls_next = prior
@@ -58,8 +62,9 @@ def actor_critic_losses(
         nm, nls = agent.quantize_skill(nm, nls, pm_next, pls_next)
         next_z = rsample(nm, nls, generator)
         next_kl = kl_diag_gaussians(nm, nls, pm_next, pls_next)[..., None]
-        if c.kl_clip > 0:
-            next_kl = next_kl.clamp(max=c.kl_clip)
+        clip = c.kl_clip if kl_clip is None else kl_clip
+        if clip > 0:
+            next_kl = next_kl.clamp(max=clip)
         next_q = agent.critic_target(torch.cat([next_obs, ctx_d, next_z], -1).reshape(T * B, -1)).amin(0).reshape(T, B, 1)
         target = rewards + c.gamma * (1.0 - terminated) * (next_q - alpha[:, :, None] * next_kl)
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 import math
 import os
-from collections.abc import Sequence
 from typing import Any, Optional
 
 import torch
@@ -20,9 +19,8 @@ from dcmrl_agent.common.checkpoint import (
 from dcmrl_agent.common.config import ConfigError, from_dict
 from dcmrl_agent.common.nets import (
     EnsembleMLP,
-    GaussianHead,
+    ResidualSkillPolicy,
     init_params_,
-    mlp,
 )
 from dcmrl_agent.common.utils import resolve_device
 from dcmrl_agent.meta.config import STAGE, MetaConfig
@@ -31,26 +29,6 @@ from dcmrl_agent.meta.gqvae import GQVAE
 
 
 # ------------------------------------------------------------------------------------------- model
-class ResidualSkillPolicy(nn.Module):
-    """``pi(z | s, c)``: a Gaussian residual on the skill prior ``p(z | s)``.
-
-    ``mean = prior_mean + delta_mean(s, c)``, ``log_std = clamp(prior_log_std + delta_log_std(s, c))``.
-    The last layer starts at 1/100 of its default scale, so the initial policy is close to the prior.
-    """
-
-    def __init__(self, obs_dim: int, context_dim: int, latent_dim: int, hidden: Sequence[int], log_std_min: float, log_std_max: float) -> None:
-        super().__init__()
-        self.body = mlp(obs_dim + context_dim, hidden)
-        self.head = GaussianHead(hidden[-1] if hidden else obs_dim + context_dim, latent_dim, -1e9, 1e9)
-        self.log_std_min, self.log_std_max = float(log_std_min), float(log_std_max)
-
-    def forward(
-        self, obs: torch.Tensor, context: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        d_mean, d_log_std = self.head(self.body(torch.cat([obs, context], -1)))
-        return prior_mean + d_mean, (prior_log_std + d_log_std).clamp(self.log_std_min, self.log_std_max)
-
-
 def _coef(value: float) -> nn.Parameter:
     return nn.Parameter(torch.tensor(math.log(value)))
 
@@ -80,9 +58,7 @@ class MetaAgent(nn.Module):
         )  # fmt: skip
         hidden = list(c.hidden_sizes)
         self.policy = init_params_(ResidualSkillPolicy(obs_dim, c.context_dim, latent_dim, hidden, c.log_std_min, c.log_std_max), generator)
-        with torch.no_grad():
-            self.policy.head.linear.weight.mul_(0.01)
-            self.policy.head.linear.bias.mul_(0.01)
+        self.policy.start_near_prior_()
         self.critic = init_params_(EnsembleMLP(c.n_critics, obs_dim + c.context_dim + latent_dim, hidden, 1), generator)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.context_gq: Optional[GQVAE] = None

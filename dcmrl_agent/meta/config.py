@@ -51,6 +51,9 @@ class MetaConfig:
     policy_post_coef: float = 1e-3
     policy_prior_target: float = 0.5
     policy_post_target: float = 1.0
+    #: the KL coefficients only ever rise (the public code's ``allow_decrease=False``): a step whose
+    #: KL is below its target leaves the coefficient alone; False = SAC-style, they also fall
+    kl_coefs_increase_only: bool = True
     # ---- conditioning and batches
     #: transitions the encoder sees in prior mode (4 maze, 2 kitchen) and in posterior mode (8192 / 1024)
     prior_transitions: int = 4
@@ -62,13 +65,28 @@ class MetaConfig:
     batch_per_task: int = 1024
     #: capacity of each task's actor-critic buffer (20000 maze, 3000 kitchen)
     buffer_size: int = 20_000
-    #: prior-mode episodes kept per task in its encoder buffer
-    encoder_episodes: int = 50
+    #: capacity of each task's encoder buffer in high-level transitions (the code: 20000 maze, 3000
+    #: kitchen); whole prior-mode episodes are kept, the oldest dropped first; 0 = no limit
+    encoder_buffer: int = 20_000
+    #: also keep at most this many prior-mode episodes per task in the encoder buffer (0 = no limit;
+    #: earlier versions used 50, and 4 in the quick preset)
+    encoder_episodes: int = 0
+    #: context samples in an update: ``"transition"`` = one per actor-critic transition (the code's
+    #: ``e_dists.rsample((batch_size,))``), ``"task"`` = one per task shared by its transitions
+    context_sample: Literal["transition", "task"] = "transition"
+    #: DCMRL's goal-transition forcing (the public DCMRL code, not in the paper): every task's
+    #: actor-critic batch holds one stored goal-reaching (terminated) transition once the task has one
+    goal_forcing: bool = True
     # ---- the loop
     #: meta-training epochs (1000 maze, 500 kitchen in the paper)
     epochs: int = 1000
-    #: prior-mode episodes per task collected before the first update
-    warmup_episodes: int = 2
+    #: warm-up (the code): prior-mode episodes until every task's encoder buffer holds at least
+    #: ``warmup_encoder_transitions`` transitions (8192 maze, 1024 kitchen), then posterior-mode
+    #: episodes until every actor-critic buffer holds ``warmup_ac_transitions`` (1024)
+    warmup_encoder_transitions: int = 8192
+    warmup_ac_transitions: int = 1024
+    #: at least this many prior-mode episodes per task in the warm-up (earlier versions: only this)
+    warmup_episodes: int = 1
     #: prior-mode and posterior-mode episodes per task per epoch
     prior_episodes: int = 1
     posterior_episodes: int = 1
@@ -80,10 +98,23 @@ class MetaConfig:
     checkpoint_every: int = 10
     # ---- DCMRL: contrastive task contexts
     contrastive: bool = True
-    #: weight of the triplet loss (1e-4 maze, 1e-1 kitchen) and its margin (1.0)
-    contrastive_weight: float = 1e-4
+    #: weight of the triplet loss (the code: 0.1 in both domains; the paper: 1e-4 maze, 1e-1 kitchen)
+    #: and its margin (1.0)
+    contrastive_weight: float = 0.1
     contrastive_margin: float = 1.0
-    #: triplets per update; stage-one segment length and sub-sample size (high-level transitions)
+    #: how anchors, positives and negatives are drawn: ``"code"`` (the public DCMRL code: per anchor
+    #: task, ``contrastive_pool`` random transitions of its whole encoder buffer, anchor and positive
+    #: two sorted random draws of ``contrastive_set`` of them; ``contrastive_negatives`` sets of
+    #: ``contrastive_set`` random transitions from tasks outside the anchors; the anchor's similarity
+    #: to the negatives averaged before the hinge; cosine on ``[loc, scale]``) or ``"two-stage"``
+    #: (the paper's reading: segments of one trajectory, one negative per anchor, cosine on the means)
+    contrastive_sampler: Literal["code", "two-stage"] = "code"
+    #: anchor tasks per update (the code: 8), pool and set sizes (512 / 256), negative sets (16)
+    contrastive_anchors: int = 8
+    contrastive_pool: int = 512
+    contrastive_set: int = 256
+    contrastive_negatives: int = 16
+    #: ``"two-stage"``: triplets per update; stage-one segment length and sub-sample size
     contrastive_batch: int = 32
     contrastive_segment: int = 64
     contrastive_subsample: int = 32
@@ -137,8 +168,8 @@ class MetaConfig:
 
     @property
     def method(self) -> str:
-        """``"simpl"`` with both additions off, else ``"dcmrl"``."""
-        return "dcmrl" if (self.contrastive or self.gqvae) else "simpl"
+        """``"simpl"`` with every DCMRL addition off (triplet loss, GQ-VAEs, goal forcing), else ``"dcmrl"``."""
+        return "dcmrl" if (self.contrastive or self.gqvae or self.goal_forcing) else "simpl"
 
 
 def _meta_paper(domain: str) -> MetaConfig:
@@ -161,8 +192,9 @@ def _meta_paper(domain: str) -> MetaConfig:
         posterior_transitions=1024,
         batch_per_task=256,
         buffer_size=3_000,
+        encoder_buffer=3_000,
+        warmup_encoder_transitions=1024,
         epochs=500,
-        contrastive_weight=1e-1,
     )
 
 
@@ -185,11 +217,18 @@ def _meta_quick(domain: str) -> MetaConfig:
         posterior_tasks_per_update=8,
         batch_per_task=256,
         buffer_size=20_000 if domain == "maze" else 3_000,
-        encoder_episodes=4,
+        # the code's transition-count encoder buffer and warm-up, scaled to 256-transition posterior
+        # sets: 2000 transitions = 10 full maze episodes (the code: 20000 and sets of 8192); the
+        # warm-up fills twice a posterior set (the code: one set of 8192) and one actor-critic batch
+        encoder_buffer=2_000,
+        warmup_encoder_transitions=512,
+        warmup_ac_transitions=256,
         epochs=200 if domain == "maze" else 50,
         tasks=0 if domain == "maze" else 10,  # kitchen: the first 10 of the 23 training orderings
         updates_per_epoch=100,
         checkpoint_every=5,
+        contrastive_pool=128,
+        contrastive_set=64,
         contrastive_batch=16,
         contrastive_segment=48,
         contrastive_subsample=16,
@@ -212,11 +251,17 @@ def _meta_smoke(domain: str) -> MetaConfig:
         posterior_tasks_per_update=2,
         batch_per_task=16,
         buffer_size=500,
-        encoder_episodes=2,
+        encoder_buffer=200,
+        warmup_encoder_transitions=8,
+        warmup_ac_transitions=16,
         epochs=2,
         warmup_episodes=1,
         updates_per_epoch=3,
         checkpoint_every=1,
+        contrastive_anchors=2,
+        contrastive_pool=8,
+        contrastive_set=4,
+        contrastive_negatives=2,
         contrastive_batch=4,
         contrastive_segment=4,
         contrastive_subsample=2,
@@ -252,15 +297,20 @@ def with_switches(
     skill_codes: Optional[int] = None,
     epochs: Optional[int] = None,
     execute_codes: Optional[bool] = None,
+    goal_forcing: Optional[bool] = None,
+    contrastive_sampler: Optional[str] = None,
 ) -> MetaConfig:
     """``config`` with the ablation switches that are not ``None`` applied (the CLI's flags)."""
     changes: dict[str, Any] = {}
     if execute_codes is not None:
         changes.update(context_gq_execute=execute_codes, skill_gq_execute=execute_codes)
     for name, value in (("contrastive", contrastive), ("gqvae", gqvae), ("quantizer", quantizer),
-                        ("context_codes", context_codes), ("skill_codes", skill_codes), ("epochs", epochs)):  # fmt: skip
+                        ("context_codes", context_codes), ("skill_codes", skill_codes), ("epochs", epochs),
+                        ("goal_forcing", goal_forcing), ("contrastive_sampler", contrastive_sampler)):  # fmt: skip
         if value is not None:
             changes[name] = value
+    if changes.get("contrastive_sampler", config.contrastive_sampler) not in ("code", "two-stage"):
+        raise ConfigError(f"unknown contrastive sampler {changes['contrastive_sampler']!r}; known samplers: code, two-stage")
     if changes.get("quantizer", config.quantizer) not in ("gq", "vq"):
         raise ConfigError(f"unknown quantizer {changes['quantizer']!r}; known quantizers: gq, vq")
     for name in ("context_codes", "skill_codes"):
@@ -269,3 +319,49 @@ def with_switches(
     if "epochs" in changes and changes["epochs"] < 1:
         raise ConfigError(f"epochs must be positive, got {changes['epochs']}")
     return dataclasses.replace(config, **changes)
+
+
+def simpl_config(config: MetaConfig) -> MetaConfig:
+    """SiMPL: ``config`` with every DCMRL addition off (triplet loss, GQ-VAEs, goal-transition forcing)."""
+    return dataclasses.replace(config, contrastive=False, gqvae=False, goal_forcing=False)
+
+
+def check_feasible(config: MetaConfig, n_tasks: int, high_level_steps: int) -> None:
+    """Refuse, before training, a setting that cannot work with the env (no silent switch-off).
+
+    Args:
+        n_tasks: meta-training tasks of the run.
+        high_level_steps: the most high-level steps an episode can have (time limit / skill horizon).
+
+    Raises:
+        ConfigError: naming the setting, its value and the limit.
+    """
+    c = config
+    if c.encoder_buffer and c.warmup_encoder_transitions > c.encoder_buffer:
+        raise ConfigError(
+            f"warmup_encoder_transitions={c.warmup_encoder_transitions} exceeds encoder_buffer={c.encoder_buffer}: "
+            "the warm-up could never end"
+        )
+    if c.warmup_ac_transitions > c.buffer_size:
+        raise ConfigError(
+            f"warmup_ac_transitions={c.warmup_ac_transitions} exceeds buffer_size={c.buffer_size}: the warm-up could never end"
+        )
+    if not c.contrastive:
+        return
+    if n_tasks < 2:
+        raise ConfigError(f"the contrastive loss needs at least 2 meta-training tasks (negatives), the run has {n_tasks}")
+    if c.contrastive_sampler == "code":
+        if not 0 < c.contrastive_set <= c.contrastive_pool:
+            raise ConfigError(
+                f"contrastive_set={c.contrastive_set} must be in 1..contrastive_pool={c.contrastive_pool}"
+            )
+        if c.contrastive_anchors < 1 or c.contrastive_negatives < 1:
+            raise ConfigError(
+                f"contrastive_anchors={c.contrastive_anchors} and contrastive_negatives={c.contrastive_negatives} must be >= 1"
+            )
+    elif c.contrastive_subsample > high_level_steps:
+        raise ConfigError(
+            f"contrastive_subsample={c.contrastive_subsample} high-level transitions per set, but an episode of this env "
+            f"has at most {high_level_steps}: the two-stage sampler could never draw a triplet (use "
+            "contrastive_sampler='code', or a smaller contrastive_subsample)"
+        )

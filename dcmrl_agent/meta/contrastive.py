@@ -65,6 +65,66 @@ def cosine_triplet_loss(
     raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
 
 
+def averaged_triplet_loss(
+    anchor: torch.Tensor, positive: torch.Tensor, negatives: torch.Tensor, margin: float = 1.0, eps: float = 1e-8
+) -> torch.Tensor:
+    """The public DCMRL code's triplet loss: every anchor against every negative, similarities averaged.
+
+    ``mean_a max(0, margin - cos(a, p_a) + mean_n cos(a, n))`` for anchors and positives ``(A, e)``
+    and negatives ``(N, e)`` shared by all anchors.
+    """
+    pos = F.cosine_similarity(anchor, positive, dim=-1, eps=eps)  # (A,)
+    neg = F.cosine_similarity(anchor[None], negatives[:, None], dim=-1, eps=eps).mean(0)  # (N, A) -> (A,)
+    return torch.clamp(margin - pos + neg, min=0.0).mean()
+
+
+def sample_code_sets(
+    store: Sequence[Optional[torch.Tensor]],
+    n_anchors: int,
+    n_negatives: int,
+    pool: int,
+    size: int,
+    rng: np.random.Generator,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, np.ndarray]:
+    """Anchor, positive and negative sets as the public DCMRL code draws them.
+
+    For each of ``n_anchors`` tasks drawn with replacement: ``pool`` transitions drawn with
+    replacement from the task's whole encoder buffer, then the anchor and the positive as two sorted
+    draws (with replacement) of ``size`` of them. ``n_negatives`` sets of ``size`` transitions drawn
+    with replacement, each from a task outside the anchor tasks (drawn with replacement). When the
+    anchors cover every task (few tasks), one random task is kept out of the anchors first.
+
+    Args:
+        store: per task, its encoder buffer ``(n_t, feat)`` (``None`` or empty: not eligible).
+        rng: every random choice.
+
+    Returns:
+        ``(anchor (A, size, feat), positive (A, size, feat), negative (N, size, feat), anchor_tasks (A,))``.
+    """
+    eligible = np.array([k for k, t in enumerate(store) if t is not None and t.shape[0] > 0])
+    if len(eligible) < 2:
+        raise ValueError(f"contrastive sets need at least 2 tasks with encoder transitions, got {len(eligible)}")
+    anchors = rng.choice(eligible, size=n_anchors, replace=True)
+    outside = np.setdiff1d(eligible, anchors)
+    if len(outside) == 0:  # keep one task for the negatives
+        keep = rng.choice(eligible)
+        others = eligible[eligible != keep]
+        hit = anchors == keep
+        anchors[hit] = rng.choice(others, size=int(hit.sum()), replace=True)
+        outside = np.setdiff1d(eligible, anchors)
+
+    def draw(task: int, n: int) -> np.ndarray:
+        return rng.integers(0, store[task].shape[0], size=n)  # type: ignore[union-attr]
+
+    a_sets, p_sets = [], []
+    for task in anchors:
+        idx = draw(int(task), pool)
+        a_sets.append(store[task][np.sort(idx[rng.integers(0, pool, size=size)])])  # type: ignore[index]
+        p_sets.append(store[task][np.sort(idx[rng.integers(0, pool, size=size)])])  # type: ignore[index]
+    negs = [store[t][np.sort(draw(int(t), size))] for t in rng.choice(outside, size=n_negatives, replace=True)]  # type: ignore[index]
+    return torch.stack(a_sets), torch.stack(p_sets), torch.stack(negs), anchors
+
+
 # ------------------------------------------------------------------------------------ the sampler
 @dataclass(frozen=True)
 class TripletIndices:

@@ -13,7 +13,7 @@ from dcmrl_agent.common.nets import (
 )
 from dcmrl_agent.meta.actor_critic import actor_critic_losses
 from dcmrl_agent.meta.agent import MetaAgent
-from dcmrl_agent.meta.contrastive import cosine_triplet_loss
+from dcmrl_agent.meta.contrastive import averaged_triplet_loss, cosine_triplet_loss
 from dcmrl_agent.meta.gqvae import gq_loss, reconstruction_target
 
 
@@ -63,7 +63,12 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
             ctx_mean.append(m)
             ctx_log_std.append(ls)
     mean, log_std = torch.cat(enc_mean), torch.cat(enc_log_std)
-    context = rsample(torch.cat(ctx_mean), torch.cat(ctx_log_std), generator)
+    ctx_m, ctx_ls = torch.cat(ctx_mean), torch.cat(ctx_log_std)
+    if c.context_sample == "transition":  # the code: one context sample per actor-critic transition
+        B = batch.obs.shape[1]
+        context = rsample(ctx_m[:, None].expand(-1, B, -1), ctx_ls[:, None].expand(-1, B, -1), generator)
+    else:
+        context = rsample(ctx_m, ctx_ls, generator)
     enc_kl = kl_to_standard_normal(mean, log_std)  # (T,)
     T = mean.shape[0]
     is_prior = torch.arange(T, device=mean.device) < n_prior
@@ -78,7 +83,8 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
     )
     enc_loss = (beta * enc_kl).mean()
 
-    # ---- learnable KL coefficients: each grows while its mode's KL exceeds the target
+    # ---- learnable KL coefficients: each grows while its mode's KL exceeds the target (and, unless
+    #      they are increase-only as in the code, shrinks while it is below)
     def mode_mean(x: torch.Tensor, prior: bool) -> torch.Tensor:
         sel = is_prior if prior else ~is_prior
         return x.detach()[sel].mean() if bool(sel.any()) else x.new_tensor(float("nan"))
@@ -93,7 +99,8 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
         (agent.log_enc_post, c.enc_post_target, kl_enc_post),
     ):
         if not torch.isnan(kl):
-            coef_loss = coef_loss + log_coef * (target - kl)
+            gap = target - kl
+            coef_loss = coef_loss + log_coef * (gap.clamp(max=0.0) if c.kl_coefs_increase_only else gap)
 
     total = ac["critic"] + ac["actor"] + enc_loss + coef_loss
     stats: dict[str, Any] = {
@@ -113,9 +120,13 @@ def meta_losses(agent: MetaAgent, batch: UpdateBatch, generator: torch.Generator
     if c.contrastive:
         if batch.triplets is not None:
             a, p, n = batch.triplets
-            m_all, _ = agent.encoder(torch.cat([a, p, n]))
-            ma, mp, mn = m_all.chunk(3)
-            ctr = cosine_triplet_loss(ma, mp, mn, margin=c.contrastive_margin)
+            m_all, ls_all = agent.encoder(torch.cat([a, p, n]))
+            n_a = a.shape[0]
+            if c.contrastive_sampler == "code":  # cosine on [loc, scale]; negatives shared, similarities averaged
+                emb = torch.cat([m_all, ls_all.exp()], -1)
+                ctr = averaged_triplet_loss(emb[:n_a], emb[n_a : 2 * n_a], emb[2 * n_a :], margin=c.contrastive_margin)
+            else:
+                ctr = cosine_triplet_loss(m_all[:n_a], m_all[n_a : 2 * n_a], m_all[2 * n_a :], margin=c.contrastive_margin)
         else:
             ctr = mean.new_zeros(())
         total = total + c.contrastive_weight * ctr

@@ -18,16 +18,25 @@ What is trained, on a family of meta-training tasks with a frozen pre-trained sk
 
 "Prior" and "posterior" modes (SiMPL): in every update some tasks are conditioned on only
 ``prior_transitions`` transitions (4 in the maze) and the others on ``posterior_transitions``
-(8192); each mode has its own KL coefficients and targets. During collection, prior-mode episodes
-use ``c ~ N(0, I)`` (the encoder's prior: exploration, what meta-testing starts from) and fill the
-task's *encoder buffer* (its last ``encoder_episodes`` prior-mode episodes) as well as its
-actor-critic buffer; posterior-mode episodes use ``c ~ q(c | X)`` with ``X`` drawn from the
-encoder buffer and fill the actor-critic buffer only.
+(8192); each mode has its own KL coefficients and targets, which only ever rise (the code's
+``allow_decrease=False``; ``kl_coefs_increase_only``). During collection, prior-mode episodes use
+``c ~ N(0, I)`` (the encoder's prior: exploration, what meta-testing starts from) and fill the
+task's *encoder buffer* (its most recent prior-mode episodes, up to ``encoder_buffer``
+transitions) as well as its actor-critic buffer; posterior-mode episodes use ``c ~ q(c | X)`` with
+``X`` drawn from the encoder buffer and fill the actor-critic buffer only. Inside an update each
+actor-critic transition gets its own context sample (``context_sample="transition"``, the code).
 
-One epoch = one prior-mode and one posterior-mode episode per task (``prior_episodes`` /
-``posterior_episodes``), all of them collected in lockstep by :func:`~dcmrl_agent.common.collect.collect_episodes`,
-then ``updates_per_epoch`` gradient steps (default: from ``reuse_rate``, SiMPL's number of times a
-collected transition is reused: ``reuse_rate * new transitions / transitions per update``).
+Warm-up (the code): prior-mode episodes until every encoder buffer holds
+``warmup_encoder_transitions``, then posterior-mode episodes until every actor-critic buffer holds
+``warmup_ac_transitions``. One epoch = one prior-mode and one posterior-mode episode per task
+(``prior_episodes`` / ``posterior_episodes``), all of them collected in lockstep by
+:func:`~dcmrl_agent.common.collect.collect_episodes`, then ``updates_per_epoch`` gradient steps
+(default: from ``reuse_rate``, SiMPL's number of times a collected transition is reused:
+``reuse_rate * new transitions / transitions per update``).
+
+DCMRL's goal-transition forcing (the public code, ``goal_forcing``): every task's actor-critic batch
+holds one stored goal-reaching transition once the task has one. Every departure from the public
+code, and why, is in ``docs/fidelity.md``.
 
 Choices of this implementation (the paper leaves them open; see also :class:`MetaConfig`):
 
@@ -91,8 +100,8 @@ from dcmrl_agent.common.nets import (
 from dcmrl_agent.common.utils import CSVLog, resolve_device
 from dcmrl_agent.meta.agent import MetaAgent
 from dcmrl_agent.meta.buffers import TaskBuffers
-from dcmrl_agent.meta.config import STAGE, MetaConfig
-from dcmrl_agent.meta.contrastive import TwoStageSampler
+from dcmrl_agent.meta.config import STAGE, MetaConfig, check_feasible
+from dcmrl_agent.meta.contrastive import TwoStageSampler, sample_code_sets
 from dcmrl_agent.meta.losses import UpdateBatch, meta_losses
 from dcmrl_agent.skills.model import load_skill_model
 
@@ -206,16 +215,18 @@ def meta_train(
     n_family = len(probe.unwrapped.tasks)
     if probe.observation_space.shape != (skill_cfg.obs_dim,):
         raise ConfigError(f"{env_id!r} observations have shape {probe.observation_space.shape}, the skills expect ({skill_cfg.obs_dim},)")
-    probe.close()
     n_tasks = n_family if config.tasks <= 0 else min(config.tasks, n_family)
     task_ids = list(range(n_tasks))
+    limit = config.max_episode_steps or (probe.spec.max_episode_steps if probe.spec is not None else 0) or 2000
+    probe.close()
+    check_feasible(config, n_tasks, math.ceil(limit / skill_cfg.horizon))
     record = run_record(config, env_id, skills_dir, seed, task_ids, preset)
     if has_run:
         check_same_run(out_dir, record)
     os.makedirs(out_dir, exist_ok=True)
     save_config_json(out_dir, record)
     per_epoch = config.prior_episodes + config.posterior_episodes
-    envs = [make_env(env_id, config.max_episode_steps) for _ in range(n_tasks * max(per_epoch, config.warmup_episodes))]
+    envs = [make_env(env_id, config.max_episode_steps) for _ in range(n_tasks * max(per_epoch, config.warmup_episodes, 1))]
 
     # ---- model, optimiser, buffers, generators (all from the seed)
     gen = torch.Generator().manual_seed(seed)
@@ -225,7 +236,7 @@ def meta_train(
     rng = np.random.default_rng(seed)
     epoch = env_steps = episodes = updates = 0
     elapsed = 0.0
-    gq_initialised = False
+    gq_initialised = warmed_up = False
     if has_run and os.path.exists(ckpt_path):
         state = load_checkpoint(ckpt_path, ["agent", "optimizer", "buffers", "epoch", "numpy_rng", "torch_rng"], map_location=dev)
         agent.load_agent_state(state["agent"])
@@ -235,6 +246,7 @@ def meta_train(
         set_torch_rng_state(gen, state["torch_rng"])
         epoch, env_steps, episodes, updates = (int(state[k]) for k in ("epoch", "env_steps", "episodes", "updates"))
         elapsed, gq_initialised = float(state["elapsed"]), bool(state["gq_initialised"])
+        warmed_up = True  # checkpoints are written after epochs, so after the warm-up
     progress = CSVLog(os.path.join(out_dir, "progress.csv"), progress_fields(config), truncate_after=epoch if epoch else -1, key="epoch")
 
     def checkpoint() -> None:
@@ -293,9 +305,15 @@ def meta_train(
             return torch.stack([buffers.encoder_set(int(k), n, gen) for k in tasks])
 
         prior_sets, post_sets = sets(prior_tasks, config.prior_transitions), sets(post_tasks, config.posterior_transitions)
-        rows = [buffers.ac[int(k)].sample(config.batch_per_task, gen) for k in np.concatenate([prior_tasks, post_tasks])]
+        rows = [buffers.sample_ac(int(k), config.batch_per_task, gen) for k in np.concatenate([prior_tasks, post_tasks])]
         triplets = None
-        if config.contrastive and sampler is not None:
+        if config.contrastive and config.contrastive_sampler == "code":
+            a, p, n, _ = sample_code_sets(
+                buffers._flat, config.contrastive_anchors, config.contrastive_negatives, config.contrastive_pool,
+                config.contrastive_set, rng,
+            )  # fmt: skip
+            triplets = (a.to(dev), p.to(dev), n.to(dev))
+        elif config.contrastive and sampler is not None:
             a, p, n, _ = sampler.batch(config.contrastive_batch, rng, device=dev)
             triplets = (a, p, n)
         return UpdateBatch(
@@ -312,13 +330,24 @@ def meta_train(
     t_start = time.perf_counter() - elapsed
     last_row: dict[str, Any] = {}
     try:
-        # ---- warm-up: prior-mode episodes of the initial policy fill every buffer
-        if epoch == 0 and len(buffers.ac[0]) == 0:
+        # ---- warm-up (the code's): prior-mode episodes until every encoder buffer holds
+        #      warmup_encoder_transitions, then posterior-mode episodes until every actor-critic
+        #      buffer holds warmup_ac_transitions (each round: one episode per task, in lockstep)
+        if epoch == 0 and not warmed_up:
             agent.eval()
-            for k, _m, ep in collect(["prior"] * max(config.warmup_episodes, 1)):
-                buffers.add(k, ep, to_encoder=True)
-                env_steps += ep.length
-                episodes += 1
+            rounds = 0
+            while rounds < config.warmup_episodes or min(buffers.encoder_size(k) for k in task_ids) < config.warmup_encoder_transitions:
+                for k, _m, ep in collect(["prior"]):
+                    buffers.add(k, ep, to_encoder=True)
+                    env_steps += ep.length
+                    episodes += 1
+                rounds += 1
+            while min(len(buffers.ac[k]) for k in task_ids) < config.warmup_ac_transitions:
+                for k, _m, ep in collect(["post"]):
+                    buffers.add(k, ep, to_encoder=False)
+                    env_steps += ep.length
+                    episodes += 1
+            warmed_up = True
 
         while epoch < stop_at:
             # ---- collect: prior-mode and posterior-mode episodes of every task, in one lockstep batch
@@ -330,7 +359,8 @@ def meta_train(
                 env_steps += ep.length
                 episodes += 1
                 new_transitions += ep.high_level_steps
-            sampler = TwoStageSampler(buffers.enc, config.contrastive_segment, config.contrastive_subsample) if config.contrastive else None
+            two_stage = config.contrastive and config.contrastive_sampler == "two-stage"
+            sampler = TwoStageSampler(buffers.enc, config.contrastive_segment, config.contrastive_subsample) if two_stage else None
             if sampler is not None and sum(int((lens >= config.contrastive_subsample).any()) for lens in sampler.lengths) < 2:
                 sampler = None  # fewer than two tasks with a long enough trajectory: no triplets yet
 

@@ -41,7 +41,15 @@ import torch
 from torch import nn
 
 from dcmrl_agent.common.config import SACConfig
-from dcmrl_agent.common.nets import EnsembleMLP, GaussianMLP, fast_adam_kwargs, init_params_, kl_diag_gaussians, rsample
+from dcmrl_agent.common.nets import (
+    EnsembleMLP,
+    GaussianMLP,
+    ResidualSkillPolicy,
+    fast_adam_kwargs,
+    init_params_,
+    kl_diag_gaussians,
+    rsample,
+)
 from dcmrl_agent.rl.replay import Batch, PriorFn, ReplayBuffer
 
 
@@ -103,10 +111,15 @@ class KLSAC(nn.Module):
         self.prior = prior if prior is not None else StandardNormalPrior(action_dim)
         if isinstance(self.prior, nn.Module):
             self.prior.requires_grad_(False)  # frozen: never in the optimiser
-        self.actor = GaussianMLP(features, action_dim, hidden, config.log_std_min, config.log_std_max)
+        if config.residual_policy:  # SiMPL's SPiRL: a residual on the skill prior, starting near it
+            self.actor = ResidualSkillPolicy(features, 0, action_dim, hidden, config.log_std_min, config.log_std_max)
+        else:
+            self.actor = GaussianMLP(features, action_dim, hidden, config.log_std_min, config.log_std_max)
         self.critic = EnsembleMLP(config.n_critics, features + action_dim, hidden, 1)
         init_params_(self.actor, self.generator)
         init_params_(self.critic, self.generator)
+        if config.residual_policy:
+            self.actor.start_near_prior_()
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         log_alpha = torch.tensor(math.log(config.init_kl_coef))
         if config.learn_kl_coef:
@@ -123,7 +136,17 @@ class KLSAC(nn.Module):
     # ---------------------------------------------------------------------------------- acting
     def policy_dist(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(mean, log_std)`` of ``pi(. | obs)``."""
-        return self.actor(self.encoder(obs))
+        if not self.config.residual_policy:
+            return self.actor(self.encoder(obs))
+        with torch.no_grad():
+            prior_mean, prior_log_std = self.prior(obs)
+        return self._actor(self.encoder(obs), prior_mean, prior_log_std)
+
+    def _actor(self, features: torch.Tensor, prior_mean: torch.Tensor, prior_log_std: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The policy's Gaussian from features (and, for a residual policy, the prior's Gaussian)."""
+        if self.config.residual_policy:
+            return self.actor(features, features[..., :0], prior_mean, prior_log_std)
+        return self.actor(features)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
@@ -175,7 +198,7 @@ class KLSAC(nn.Module):
         # ---- critic target from the next observation (no gradients)
         with torch.no_grad():
             next_features = self.encoder(batch.next_obs)
-            next_mean, next_log_std = self.actor(next_features)
+            next_mean, next_log_std = self._actor(next_features, prior_mean_next, prior_log_std_next)
             next_z = rsample(next_mean, next_log_std, gen)
             next_kl = kl_diag_gaussians(next_mean, next_log_std, prior_mean_next, prior_log_std_next)[:, None]
             if c.kl_clip > 0:
@@ -189,7 +212,7 @@ class KLSAC(nn.Module):
 
         # ---- actor loss: KL to the prior minus Q (critic weights read without gradient)
         actor_features = features.detach()
-        mean, log_std = self.actor(actor_features)
+        mean, log_std = self._actor(actor_features, prior_mean, prior_log_std)
         z = rsample(mean, log_std, gen)
         kl = kl_diag_gaussians(mean, log_std, prior_mean, prior_log_std)
         q_pi = self.critic(torch.cat([actor_features, z], -1), detach_params=True).amin(0).squeeze(-1)

@@ -36,8 +36,10 @@ def _domain(dataset: Any) -> str:
 
 
 def _check_maze(dataset: Any, args: argparse.Namespace) -> list[str]:
-    from dcmrl_envs.datasets.maze import check_maze_dataset
+    from dcmrl_envs.datasets.maze import check_maze_dataset, target_visits
 
+    ended, passed, n = target_visits(dataset)
+    print(f"target goals: {ended} of {n} episodes end within the success radius of one, {passed} pass through one")
     return check_maze_dataset(dataset, min_success_rate=args.min_success_rate)
 
 

@@ -5,8 +5,9 @@ start (with in-cell noise), plans the shortest grid path with BFS, and drives th
 it with the PD waypoint controller of :mod:`dcmrl_envs.maze.planner` plus Gaussian action noise.
 It ends at the goal (within ``goal_radius``) or at ``max_episode_steps``; episodes shorter than
 ``min_episode_steps`` are dropped. No goal lies within ``exclusion_radius`` of a goal of the
-excluded families (by default the target family), so the data holds no demonstration of a target
-task. Rewards are all zero: the data carries neither reward nor task labels.
+excluded families (by default the target family): the tasks' success radius plus ``goal_radius``,
+since an episode ends anywhere within ``goal_radius`` of its goal, so no episode ends inside a
+target task's success disc and the data holds no demonstration of a target task. Rewards are all zero: the data carries neither reward nor task labels.
 """
 
 from __future__ import annotations
@@ -66,7 +67,10 @@ class MazeDatasetConfig:
     goal_radius: float = 0.5  #: an episode ends when the point mass is this close to its goal
     cell_noise: float = 0.3  #: start and goal are uniform within +-cell_noise of a cell centre
     exclude_families: tuple[str, ...] = ("target",)  #: no goal near a goal of these families
-    exclusion_radius: float = 1.0  #: "near": within this distance (the tasks' success radius)
+    #: "near": within this distance; ``None`` = the tasks' success radius (1.0) plus ``goal_radius``,
+    #: so that an episode, which ends anywhere within ``goal_radius`` of its goal, never ends inside
+    #: a target task's success disc (with 1.0 alone, 8 of 150 episodes did)
+    exclusion_radius: Optional[float] = None
     p_gain: float = 10.0  #: controller gain on the position error (D4RL's)
     d_gain: float = -1.0  #: controller gain on the velocity (D4RL's)
     env_id: str = "DCMRLMaze-train-v0"  #: the env recorded in the dataset (recover_environment)
@@ -89,6 +93,10 @@ class MazeDatasetConfig:
             raise ValueError(f"goal_radius must be in (0, 2], got {self.goal_radius}")
         if not 0 <= self.cell_noise <= 0.5 - BALL_RADIUS:
             raise ValueError(f"cell_noise must be in [0, {0.5 - BALL_RADIUS}], got {self.cell_noise}")
+        if self.exclusion_radius is None:
+            object.__setattr__(self, "exclusion_radius", paper_success_radius() + self.goal_radius)
+        elif self.exclusion_radius < 0:
+            raise ValueError(f"exclusion_radius must be >= 0, got {self.exclusion_radius}")
         unknown = [f for f in self.exclude_families if f not in family_names()]
         if unknown:
             raise ValueError(f"unknown family(ies) to exclude {unknown}; known: {', '.join(family_names())}")
@@ -276,12 +284,37 @@ def check_maze_dataset(dataset: Any, min_success_rate: float = 0.8, max_step: fl
             continue
         if len(excluded) and np.min(np.linalg.norm(excluded - goal, axis=1)) <= radius:
             problems.append(f"{name}: its goal {goal.tolist()} lies within {radius} of an excluded goal")
+        success = paper_success_radius()
+        if len(excluded) and np.min(np.linalg.norm(excluded - obs[-1, :2], axis=1)) < success:
+            problems.append(
+                f"{name}: ends {np.min(np.linalg.norm(excluded - obs[-1, :2], axis=1)):.3f} from an excluded goal, "
+                f"inside its success radius {success}: a solved target task"
+            )
         if episode.terminations[-1] and np.linalg.norm(obs[-1, :2] - goal) > goal_radius + 1e-4:
             problems.append(f"{name}: terminates {np.linalg.norm(obs[-1, :2] - goal):.3f} away from its goal")
         reached.append(bool(episode.terminations[-1]))
     if reached and np.mean(reached) < min_success_rate:
         problems.append(f"success rate {np.mean(reached):.2f} of the planner episodes is below {min_success_rate}")
     return problems
+
+
+def target_visits(dataset: Any) -> tuple[int, int, int]:
+    """``(ended, passed, episodes)``: episodes that end, and that pass, within the success radius of
+    an excluded (target) goal. Passing through is normal in a maze's corridors; ending there is a
+    solved target task (:func:`check_maze_dataset` reports it as a problem)."""
+    meta = dataset.storage.metadata.get("dcmrl", {})
+    excluded = np.asarray(meta.get("excluded_goals", []), dtype=np.float64).reshape(-1, 2)
+    radius = paper_success_radius()
+    ended = passed = n = 0
+    for episode in dataset.iterate_episodes():
+        n += 1
+        if len(excluded) == 0:
+            continue
+        pos = np.asarray(episode.observations)[:, None, :2]
+        dist = np.linalg.norm(pos - excluded[None], axis=-1).min(axis=1)
+        ended += int(dist[-1] < radius)
+        passed += int((dist < radius).any())
+    return ended, passed, n
 
 
 # ---------------------------------------------------------------------------------------------- picture

@@ -75,9 +75,11 @@ def test_adaptation_errors(meta_run, tmp_path, capsys):
     assert "no checkpoint" in capsys.readouterr().err
 
 
-def test_adapt_presets():
-    assert adapt_preset("paper").condition_episodes == 20 and adapt_preset("paper").target_kl == 0.1
-    assert adapt_preset("paper", "kitchen").target_kl == 2.0
+def test_adapt_presets_follow_the_public_fine_tuning_code():
+    maze, kitchen = adapt_preset("paper"), adapt_preset("paper", "kitchen")
+    assert maze.condition_episodes == 20 and (maze.target_kl, maze.kl_clip) == (1.0, 5.0)
+    assert (kitchen.target_kl, kitchen.kl_clip) == (5.0, 20.0)
+    assert maze.kl_coef_increase_only and not maze.buffer_includes_conditioning and maze.learning_starts == 256
 
 
 def test_interrupted_adaptation_resumes_to_the_same_episodes(meta_run, tmp_path, monkeypatch):

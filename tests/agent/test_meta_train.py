@@ -20,7 +20,7 @@ from dcmrl_agent.common.config import skill_preset, to_dict
 from dcmrl_agent.common.nets import init_params_
 from dcmrl_agent.common.utils import read_csv
 from dcmrl_agent.meta.agent import MetaAgent
-from dcmrl_agent.meta.config import meta_preset
+from dcmrl_agent.meta.config import meta_preset, simpl_config
 from dcmrl_agent.meta.gqvae import reconstruction_target
 from dcmrl_agent.meta.losses import UpdateBatch, meta_losses
 from dcmrl_agent.meta.train import progress_fields
@@ -294,7 +294,8 @@ def test_presets():
         assert paper.method == "dcmrl" and paper.context_codes == 16 and paper.skill_codes == 16
         assert meta_preset("smoke", domain).epochs <= 2
     assert meta_preset("paper", "kitchen").posterior_transitions == 1024
-    assert dataclasses.replace(meta_preset("quick"), contrastive=False, gqvae=False).method == "simpl"
+    assert dataclasses.replace(meta_preset("quick"), contrastive=False, gqvae=False, goal_forcing=False).method == "simpl"
+    assert simpl_config(meta_preset("quick")).method == "simpl"
 
 
 @pytest.mark.slow
@@ -303,6 +304,9 @@ def test_kitchen_smoke_meta_training_and_adaptation(tmp_path):
     out = tmp_path / "kmeta"
     args = ["meta-train", "--env", "DCMRLKitchen-train-v0", "--skills", skills, "--preset", "smoke", "--out", str(out)]
     assert main([*args, "--device", "cpu", "--no-progress"]) == 0
+    # the triplet loss runs on the kitchen too (its 28-step episodes starved the two-stage sampler)
+    for row in read_csv(out / "progress.csv"):
+        assert 0.0 < float(row["loss/contrastive"]) < float("inf")
     adapt_out = tmp_path / "kadapt"
     args = ["adapt", "--meta", str(out), "--env", "DCMRLKitchen-target-v0", "--task", "2", "--out", str(adapt_out)]
     assert main([*args, "--device", "cpu", "--no-progress"]) == 0
