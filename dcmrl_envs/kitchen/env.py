@@ -33,7 +33,7 @@ from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (
 )
 
 from dcmrl_envs.kitchen.families import family_names, family_tasks
-from dcmrl_envs.tasks import KITCHEN_SUBTASKS, KitchenTask, select_task_id
+from dcmrl_envs.tasks import KITCHEN_SUBTASKS, KitchenTask, TaskFamilyMixin
 
 OBS_DIM = 59
 ACTION_DIM = 9
@@ -93,7 +93,7 @@ def _observation_bounds(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
     return low.astype(np.float32), high.astype(np.float32)
 
 
-class DCMRLKitchenEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
+class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
     """A family of Franka-kitchen tasks that differ only in the (hidden) order of their subtasks.
 
     Observation: ``float32 (59,)``, FrankaKitchen's state (see the module docstring).
@@ -107,6 +107,14 @@ class DCMRLKitchenEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     ``is_success``, whether all are; ``episode_task_completions``, FrankaKitchen's own list of the
     subtasks completed in *any* order this episode (a copy).
 
+    Tasks: each reset draws one of :attr:`tasks` from the task generator :attr:`task_np_random`,
+    separate from the physics' ``np_random`` (FrankaKitchen's observation noise) and reseeded by every
+    ``reset(seed=s)``: from ``task_seed`` if given, else from ``s``. ``env.unwrapped.set_task(k_or_task)``
+    pins a task of the family (an id or a :class:`~dcmrl_envs.tasks.KitchenTask` in :attr:`tasks`)
+    for every later episode, vector-env autoresets included, until ``set_task(None)``;
+    ``reset(options={"task_id": k})`` or ``{"task": KitchenTask(...)}`` chooses the task of one
+    episode. A task outside the family is refused (build the env with ``tasks=[...]`` instead).
+
     Args:
         family: a built-in family, ``"train"`` (23 orderings) or ``"target"`` (10); ignored if
             ``tasks`` is given.
@@ -116,6 +124,7 @@ class DCMRLKitchenEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             with ``MUJOCO_GL`` unset, this sets ``MUJOCO_GL=egl`` (offscreen rendering).
         width, height: size of rendered frames.
         robot_noise_ratio, object_noise_ratio: FrankaKitchen's observation-noise scales (its defaults).
+        task_seed: seed of the task generator (``None``: seeded by ``reset(seed=...)``); see "Tasks".
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -130,6 +139,7 @@ class DCMRLKitchenEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         height: int = 480,
         robot_noise_ratio: float = 0.01,
         object_noise_ratio: float = 0.0005,
+        task_seed: Optional[int] = None,
     ) -> None:
         EzPickle.__init__(
             self,
@@ -140,6 +150,7 @@ class DCMRLKitchenEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             height=height,
             robot_noise_ratio=robot_noise_ratio,
             object_noise_ratio=object_noise_ratio,
+            task_seed=task_seed,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
@@ -150,15 +161,16 @@ class DCMRLKitchenEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             if family not in family_names():
                 raise ValueError(f"unknown kitchen family {family!r}; known families: {', '.join(family_names())}")
             self.family = family
-            self.tasks: tuple[KitchenTask, ...] = family_tasks(family)
+            task_list = family_tasks(family)
         else:
             if isinstance(tasks, (str, KitchenTask)) or len(tasks) == 0:
                 raise ValueError("tasks must be a non-empty list of tasks, each a list of subtask names")
             self.family = "custom"
-            self.tasks = tuple(t if isinstance(t, KitchenTask) else KitchenTask(tuple(t)) for t in tasks)
+            task_list = tuple(t if isinstance(t, KitchenTask) else KitchenTask(tuple(t)) for t in tasks)
+        self.tasks: tuple[KitchenTask, ...]
+        self.task: KitchenTask
+        self._init_task_family(task_list, task_seed)
         self.render_mode = render_mode
-        self.task_id = 0
-        self.task: KitchenTask = self.tasks[0]
 
         self._kitchen = KitchenEnv(
             tasks_to_complete=list(KITCHEN_SUBTASKS),
@@ -191,6 +203,17 @@ class DCMRLKitchenEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         """The subtasks of the current task credited so far, in order."""
         return self.task.subtasks[: self._n_credited]
 
+    def _resolve_task_object(self, task: Any, what: str) -> tuple[int, KitchenTask]:
+        if not isinstance(task, KitchenTask):
+            also = " or a task id (int)" if what == "set_task" else ""
+            raise ValueError(f"{what} must be a KitchenTask(subtasks){also}, got {task!r}")
+        if task not in self.tasks:
+            raise ValueError(
+                f"{what}: {list(task.subtasks)} is not a task of this env's family {self.family!r} "
+                f"({len(self.tasks)} tasks, see env.unwrapped.tasks); build the env with tasks=[...] to run it"
+            )
+        return self.tasks.index(task), task
+
     # ------------------------------------------------------------------ Gymnasium API
     def _info(self, any_order: Sequence[str]) -> dict[str, Any]:
         success = self._n_credited == len(self.task.subtasks)
@@ -205,9 +228,14 @@ class DCMRLKitchenEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode: of the pinned task (:meth:`set_task`), else of one drawn from :attr:`task_np_random`.
+
+        Options:
+            task_id: run this task of the family instead, for this episode.
+            task: run this :class:`~dcmrl_envs.tasks.KitchenTask` of the family instead, for this episode.
+        """
         super().reset(seed=seed)
-        self.task_id = select_task_id(self.np_random, self.tasks, options)
-        self.task = self.tasks[self.task_id]
+        self.task_id, self.task = self._select_task(seed, options)
         self._subtask_checks = tuple(SUBTASK_QPOS[name] for name in self.task.subtasks)
         self._n_credited = 0
         # one random stream: the inner env's observation noise is seeded from this env's np_random
