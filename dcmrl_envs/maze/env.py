@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Sequence
 from os import path
 from typing import Any, Optional, SupportsFloat
@@ -29,12 +30,13 @@ from dcmrl_envs.maze.layout import (
     PAPER_LAYOUT_SEED,
     PAPER_LAYOUT_SIZE,
     LayoutLike,
+    cell_of,
     is_free,
     paper_layout,
     parse_layout,
     sample_layout,
 )
-from dcmrl_envs.tasks import MazeTask, select_task_id
+from dcmrl_envs.tasks import MazeTask, TaskFamilyMixin
 
 MAX_SPEED = 5.0  # PointEnv clips each velocity component to +-5 before every step
 OBS_SPEED_BOUND = 10.0  # bound of the velocity entries of the observation space
@@ -61,7 +63,7 @@ def _build_point_env(layout: np.ndarray):
         os.remove(xml_path)
 
 
-class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
+class DCMRLMazeEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
     """A family of point-mass maze tasks that differ only in their (hidden) goal.
 
     Observation: ``float32 (4,)`` = ``(x, y, vx, vy)`` in the task frame; with
@@ -70,6 +72,16 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     Reward: ``sparse`` gives 1.0 when the position after the step is within ``success_radius`` of
     the goal (and the episode terminates); ``dense`` gives ``exp(-distance)`` and terminates in the
     same way. The time limit (2000 steps for the registered ids) comes from ``gym.make``.
+
+    Tasks: each reset draws one of :attr:`tasks` from the task generator :attr:`task_np_random`,
+    which is separate from the physics' ``np_random`` (start noise) and reseeded by every
+    ``reset(seed=s)``: from ``task_seed`` if given, else from ``s``. ``reset(seed=s)`` thus fixes the
+    whole task sequence, as before; a fixed ``task_seed`` fixes it whatever the physics seed.
+    ``env.unwrapped.set_task(k_or_task)`` pins a task for every later episode (vector-env autoresets
+    included) until ``set_task(None)``; ``reset(options={"task_id": k})`` or ``{"task": MazeTask}``
+    chooses the task of one episode. A :class:`MazeTask` of the family stands for its id; another
+    one is accepted too (``info["task_id"]`` is then -1) if its start and goal are free cells and the
+    goal is reachable from the start. See :class:`~dcmrl_envs.tasks.TaskFamilyMixin`.
 
     Args:
         family: a built-in family (``train``, ``train20``, ``train10``, ``target``, ``top-train``,
@@ -81,8 +93,17 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         success_radius: distance to the goal that counts as success (the paper's 1.0).
         layout: a custom layout (text of ``#``/``O`` rows or a 0/1 grid, border included).
         layout_size, layout_seed: sample a layout with :func:`~dcmrl_envs.maze.layout.sample_layout`
-            instead (``20, 0`` is the paper's). On a layout other than the paper's, the family's goals
-            and start keep their relative position and move to the nearest free cell.
+            instead (``20, 0`` is the paper's). On a layout other than the paper's, the family's start
+            moves to the nearest free cell of the largest connected region and its goals keep their
+            relative position and move to the nearest free cell reachable from the start (see
+            :func:`~dcmrl_envs.maze.families.transfer_family`). If the family then degenerates (two of
+            its goals, a goal and the start, or a goal and one of the other split's goals, closer than
+            the success radius; :func:`~dcmrl_envs.maze.families.family_collisions`), construction
+            raises a ``ValueError`` listing the collisions.
+        allow_degenerate: build such a degenerate family anyway, with one
+            :class:`~dcmrl_envs.maze.families.DegenerateFamilyWarning` that lists the collisions.
+            Explicit ``goals=`` are taken as given (only walls and unreachable goals are refused).
+        task_seed: seed of the task generator (``None``: seeded by ``reset(seed=...)``); see "Tasks".
         render_mode: ``None`` or ``"rgb_array"`` (a top-down picture of maze, agent and goal).
         render_cell_px: pixels per maze cell in rendered frames.
     """
@@ -103,6 +124,8 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         layout_seed: Optional[int] = None,
         render_mode: Optional[str] = None,
         render_cell_px: int = 16,
+        task_seed: Optional[int] = None,
+        allow_degenerate: bool = False,
     ) -> None:
         EzPickle.__init__(
             self,
@@ -117,6 +140,8 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             layout_seed=layout_seed,
             render_mode=render_mode,
             render_cell_px=render_cell_px,
+            task_seed=task_seed,
+            allow_degenerate=allow_degenerate,
         )
         if reward_type not in ("sparse", "dense"):
             raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
@@ -134,9 +159,11 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self.render_cell_px = int(render_cell_px)
 
         self.family = "custom" if goals is not None else family
-        self.tasks: tuple[MazeTask, ...] = self._make_tasks(family, goals, start)
-        self.task_id = 0
-        self.task: MazeTask = self.tasks[0]
+        self._components = fam.components(self.layout)
+        self.allow_degenerate = bool(allow_degenerate)
+        self.tasks: tuple[MazeTask, ...]
+        self.task: MazeTask
+        self._init_task_family(self._make_tasks(family, goals, start), task_seed)
 
         self._point_env = _build_point_env(self.layout)
         self.model: mujoco.MjModel = self._point_env.model
@@ -180,31 +207,63 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             raise ValueError(f"{what} {point!r} lies in a wall cell of the layout; choose a free ('O') cell")
         return x, y
 
+    def _check_reachable(self, start: tuple[float, float], goal: tuple[float, float], what: str) -> None:
+        labels = self._components
+        if labels[cell_of(self.layout, start)] != labels[cell_of(self.layout, goal)]:
+            raise ValueError(
+                f"{what} {goal!r} lies in a free cell that cannot be reached from the start {start!r} "
+                "(walled off); choose a cell connected to the start"
+            )
+
     def _make_tasks(
         self, family: str, goals: Optional[Sequence[Sequence[float]]], start: Optional[Sequence[float]]
     ) -> tuple[MazeTask, ...]:
-        paper = self.layout.shape == fam.PAPER_SHAPE and bool((self.layout == paper_layout()).all())
+        start_point = None if start is None else self._check_point(start, "start")
         if goals is None:
-            goal_list = fam.family_goals(family)
-            if not paper:
-                goal_list = fam.transfer_points(goal_list, self.layout, fam.PAPER_SHAPE)
+            if family not in fam.FAMILY_KEYS:
+                fam.family_goals(family)  # raises the unknown-family error
+            start_point, goal_list = fam.transfer_family(family, self.layout, start_point)
+            if start is not None or not fam.is_paper_layout(self.layout):
+                self._check_collisions(family, start_point)
         else:
             if len(goals) == 0:
                 raise ValueError("goals must list at least one (row, column) goal")
             goal_list = goals
-        if start is None:
-            start_point = fam.paper_start()
-            if not paper:
-                start_point = fam.transfer_points([start_point], self.layout, fam.PAPER_SHAPE)[0]
-        else:
-            start_point = start
+            if start_point is None:
+                start_point = fam.paper_start()
+                if not fam.is_paper_layout(self.layout):
+                    start_point = fam.transfer_family("train", self.layout)[0]
         start_point = self._check_point(start_point, "start")
-        return tuple(MazeTask(start=start_point, goal=self._check_point(g, f"goal {k}")) for k, g in enumerate(goal_list))
+        tasks = []
+        for k, g in enumerate(goal_list):
+            goal = self._check_point(g, f"goal {k}")
+            self._check_reachable(start_point, goal, f"goal {k}")
+            tasks.append(MazeTask(start=start_point, goal=goal))
+        return tuple(tasks)
 
-    def _check_task(self, task: Any) -> MazeTask:
+    def _check_collisions(self, family: str, start: tuple[float, float]) -> None:
+        problems = fam.family_collisions(family, self.layout, start, self.success_radius)
+        if not problems:
+            return
+        shown = problems[:12] + ([f"... and {len(problems) - 12} more"] if len(problems) > 12 else [])
+        listing = "\n  ".join(shown)
+        head = f"maze family {family!r} degenerates on this layout ({len(problems)} collision(s)):\n  {listing}"
+        if not self.allow_degenerate:
+            raise ValueError(
+                f"{head}\nUse a larger layout, another layout_seed, or goals=...; "
+                "or pass allow_degenerate=True to build it anyway (with a warning)"
+            )
+        warnings.warn(head, fam.DegenerateFamilyWarning, stacklevel=3)
+
+    def _resolve_task_object(self, task: Any, what: str) -> tuple[int, MazeTask]:
         if not isinstance(task, MazeTask):
-            raise ValueError(f"reset option 'task' must be a MazeTask(start, goal), got {task!r}")
-        return MazeTask(start=self._check_point(task.start, "start"), goal=self._check_point(task.goal, "goal"))
+            also = " or a task id (int)" if what == "set_task" else ""
+            raise ValueError(f"{what} must be a MazeTask(start, goal){also}, got {task!r}")
+        if task in self.tasks:
+            return self.tasks.index(task), self.tasks[self.tasks.index(task)]
+        start, goal = self._check_point(task.start, "start"), self._check_point(task.goal, "goal")
+        self._check_reachable(start, goal, "goal")
+        return -1, MazeTask(start=start, goal=goal)
 
     # ------------------------------------------------------------------ Gymnasium API
     def _task_xy(self) -> tuple[float, float]:
@@ -233,23 +292,16 @@ class DCMRLMazeEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode of a task drawn from ``self.np_random``.
+        """Start an episode: of the pinned task (:meth:`set_task`), else of one drawn from :attr:`task_np_random`.
 
         Options:
-            task_id: run this task of the family instead of drawing one.
-            task: run a :class:`MazeTask` outside the family (its start and goal must be free
-                cells; ``info["task_id"]`` is then -1). Used by the dataset generator.
+            task_id: run this task of the family instead, for this episode.
+            task: run this :class:`MazeTask` instead, for this episode: a task of the family stands
+                for its id; another one (used by the dataset generator) must have free, connected
+                start and goal cells, and ``info["task_id"]`` is then -1.
         """
         super().reset(seed=seed)
-        options = dict(options or {})
-        custom = options.pop("task", None)
-        if custom is None:
-            self.task_id = select_task_id(self.np_random, self.tasks, options, other_options=("task",))
-            self.task = self.tasks[self.task_id]
-        else:
-            if options:
-                raise ValueError(f"reset option 'task' cannot be combined with {sorted(options)}")
-            self.task_id, self.task = -1, self._check_task(custom)
+        self.task_id, self.task = self._select_task(seed, options)
         rng = self.np_random
         sx, sy = self.task.start
         x, y = sx + rng.uniform(-START_NOISE, START_NOISE), sy + rng.uniform(-START_NOISE, START_NOISE)
