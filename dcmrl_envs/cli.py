@@ -127,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
             "(Minari datasets under MINARI_DATASETS_PATH, default ~/.minari/datasets)."
         ),
     )
+    from dcmrl_envs import __version__
+
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("demo", help="build every maze env, drive one episode each, save pictures of the task families")

@@ -38,6 +38,15 @@ def test_help_lists_the_commands(capsys):
     assert "demo" in text and "plot-tasks" in text
 
 
+def test_version_prints_the_package_version(capsys):
+    import dcmrl_envs
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"dcmrl-datasets {dcmrl_envs.__version__}"
+
+
 def test_a_missing_extra_is_named(monkeypatch, capsys):
     import builtins
 
