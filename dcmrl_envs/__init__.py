@@ -6,9 +6,11 @@ Importing the package registers every env id::
     import dcmrl_envs  # noqa: F401
     env = gym.make("DCMRLMaze-train-v0")
 
-``gym.make("dcmrl_envs:DCMRLMaze-train-v0")`` imports it for you.
+``gym.make("dcmrl_envs:DCMRLMaze-train-v0")`` imports it for you. The task families as benchmarks
+(Meta-World style): ``dcmrl_envs.benchmark("maze")``, ``dcmrl_envs.list_benchmarks()``.
 """
 
+from dcmrl_envs.benchmarks import Benchmark, Split, benchmark, list_benchmarks
 from dcmrl_envs.registration import KITCHEN_IDS, MAZE_IDS, register_envs
 from dcmrl_envs.tasks import KitchenTask, MazeTask
 
@@ -16,4 +18,15 @@ __version__ = "0.1.0"
 
 register_envs()
 
-__all__ = ["KITCHEN_IDS", "MAZE_IDS", "KitchenTask", "MazeTask", "register_envs", "__version__"]
+__all__ = [
+    "KITCHEN_IDS",
+    "MAZE_IDS",
+    "Benchmark",
+    "KitchenTask",
+    "MazeTask",
+    "Split",
+    "benchmark",
+    "list_benchmarks",
+    "register_envs",
+    "__version__",
+]
