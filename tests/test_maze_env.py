@@ -294,6 +294,71 @@ def test_custom_layout_sizes_via_make():
     assert obs.shape == (4,)
 
 
+def test_a_family_degenerate_on_another_layout_is_refused_with_the_collisions_listed():
+    with pytest.raises(ValueError) as err:
+        DCMRLMazeEnv("target", layout_size=10, layout_seed=0)
+    text = str(err.value)
+    assert "maze family 'target' degenerates on this layout" in text
+    assert "on the same cell as goal 12 (6.0, 3.0) of 'train'" in text  # a target goal on a training goal
+    assert "from the start (5.0, 5.0): solved at reset" in text
+    assert "allow_degenerate=True" in text
+    with pytest.raises(ValueError, match=r"goal \d+ \(.*\) of 'train' lies on the same cell as its goal"):
+        DCMRLMazeEnv("train", layout_size=10, layout_seed=0)  # 40 goals on a 10x10 maze: duplicates
+
+
+def test_allow_degenerate_builds_it_with_one_warning_listing_the_collisions():
+    from dcmrl_envs.maze.families import DegenerateFamilyWarning, family_collisions
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gym.make("DCMRLMaze-target-v0", layout_size=10, layout_seed=0, allow_degenerate=True)
+    ours = [w for w in caught if issubclass(w.category, DegenerateFamilyWarning)]
+    assert len(ours) == 1 and [w for w in caught if w not in ours] == []
+    problems = family_collisions("target", env.unwrapped.layout)
+    assert len(problems) == 8 and all(p in str(ours[0].message) for p in problems)
+    assert len(env.unwrapped.tasks) == 10
+    env.reset(seed=0)
+
+
+def test_a_goal_on_the_start_cell_is_degenerate():
+    goal = DCMRLMazeEnv("target").tasks[0].goal
+    with pytest.raises(ValueError, match=r"goal 0 .* of 'target' lies on the start cell .*solved at reset"):
+        DCMRLMazeEnv("target", start=goal)
+
+
+def test_the_papers_own_families_are_not_degenerate():
+    from dcmrl_envs.maze.families import family_collisions
+    from dcmrl_envs.maze.layout import paper_layout
+
+    for name in dcmrl_envs.maze.family_names():  # train and target goals one cell apart are the paper's
+        assert family_collisions(name, paper_layout()) == [], name
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        DCMRLMazeEnv("top-train", layout_size=40, layout_seed=0)
+
+
+def test_transferred_goals_are_reachable_from_the_start():
+    from dcmrl_envs.maze.families import PAPER_SHAPE, family_goals, transfer_points
+    from dcmrl_envs.maze.planner import bfs_distances
+
+    env = DCMRLMazeEnv("train10", layout_size=20, layout_seed=5)
+    start = env.tasks[0].start
+    dist = bfs_distances(env.layout, [int(v) for v in start])
+    assert all(np.isfinite(dist[int(t.goal[0]), int(t.goal[1])]) for t in env.tasks)
+    # the nearest free cell alone would have put goal (6, 14) in a pocket walled off from the start
+    nearest = transfer_points(family_goals("train10"), env.layout, PAPER_SHAPE)
+    assert any(not np.isfinite(dist[int(r), int(c)]) for r, c in nearest)
+
+
+def test_a_goal_walled_off_from_the_start_is_refused_like_a_wall():
+    with pytest.raises(ValueError, match=r"goal 1 \(13.0, 16.0\) lies in a free cell that cannot be reached from the start"):
+        DCMRLMazeEnv(goals=[(20.0, 20.0), (13.0, 16.0)])
+    with pytest.raises(ValueError, match="cannot be reached"):
+        DCMRLMazeEnv(goals=[(20.0, 20.0)], start=(13.0, 17.0))  # start in the pocket
+    with pytest.raises(ValueError, match="cannot be reached"):
+        DCMRLMazeEnv(goals=[(13.0, 16.0)], allow_degenerate=True)  # no opt-in for this one
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [
