@@ -78,6 +78,9 @@ def select_task_id(
 ) -> int:
     """The task of the next episode: ``options["task_id"]`` if given, else one drawn from ``np_random``.
 
+    The dcmrl envs use :class:`TaskFamilyMixin` instead (pins, ``options["task"]``, a task generator
+    of their own); this helper stays for code that samples tasks with a generator it owns.
+
     ``other_options`` names the env's other reset options, for the error message only.
 
     Raises:

@@ -209,7 +209,7 @@ def test_observation_is_float32_59_without_task_information():
     env.close()
 
 
-def test_seeding_is_deterministic_and_draws_tasks_from_np_random():
+def test_seeding_is_deterministic_and_tasks_are_drawn():
     def episode(seed):
         env = gym.make("DCMRLKitchen-train-v0")
         obs, info = env.reset(seed=seed)

@@ -125,7 +125,7 @@ def test_reset_with_a_custom_task():
         env.reset(options={"task": (1, 1)})
 
 
-def test_sampled_tasks_cover_the_family_from_env_np_random():
+def test_sampled_tasks_cover_the_family_and_follow_the_seed():
     env = gym.make("DCMRLMaze-train-v0")
     env.reset(seed=0)
     seen = [env.reset()[1]["task_id"] for _ in range(600)]
