@@ -230,9 +230,7 @@ class DCMRLMazeEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
                 raise ValueError("goals must list at least one (row, column) goal")
             goal_list = goals
             if start_point is None:
-                start_point = fam.paper_start()
-                if not fam.is_paper_layout(self.layout):
-                    start_point = fam.transfer_family("train", self.layout)[0]
+                start_point = fam.transfer_start(self.layout)
         start_point = self._check_point(start_point, "start")
         tasks = []
         for k, g in enumerate(goal_list):

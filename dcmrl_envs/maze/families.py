@@ -134,6 +134,17 @@ def is_paper_layout(layout: np.ndarray) -> bool:
     return np.shape(layout) == PAPER_SHAPE and bool((np.asarray(layout) == paper_layout()).all())
 
 
+def transfer_start(layout: np.ndarray) -> Point:
+    """The paper's start on ``layout``: itself on the paper's layout, else moved to the nearest free
+    cell of the largest connected region (see :func:`transfer_points`)."""
+    if is_paper_layout(layout):
+        return paper_start()
+    labels = components(layout)
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    return transfer_points([paper_start()], layout, PAPER_SHAPE, allowed=labels == int(np.argmax(sizes)))[0]
+
+
 def transfer_family(name: str, layout: np.ndarray, start: Optional[Point] = None) -> tuple[Point, tuple[Point, ...]]:
     """``(start, goals)`` of built-in family ``name`` on ``layout``.
 
@@ -149,10 +160,7 @@ def transfer_family(name: str, layout: np.ndarray, start: Optional[Point] = None
     if is_paper_layout(layout):
         return (paper_start() if start is None else start), goals
     if start is None:
-        labels = components(layout)
-        sizes = np.bincount(labels.ravel())
-        sizes[0] = 0
-        start = transfer_points([paper_start()], layout, PAPER_SHAPE, allowed=labels == int(np.argmax(sizes)))[0]
+        start = transfer_start(layout)
     return start, transfer_points(goals, layout, PAPER_SHAPE, allowed=reachable_cells(layout, start))
 
 
