@@ -111,7 +111,12 @@ _ID_OF_KITCHEN = {family: env_id for env_id, family in KITCHEN_IDS.items()}
 
 #: benchmark name -> (domain, description, train family, ((test split name, family), ...))
 _SPECS: dict[str, tuple[str, str, str, tuple[tuple[str, str], ...]]] = {
-    "maze": ("maze", "40 meta-training goals, 10 target goals (the paper's main maze split)", "train", (("target", "target"),)),
+    "maze": (
+        "maze",
+        "40 meta-training goals, 10 target goals (the paper's main maze split)",
+        "train",
+        (("target", "target"),),
+    ),
     "maze-20": ("maze", "20 meta-training goals, the same 10 target goals", "train20", (("target", "target"),)),
     "maze-10": ("maze", "10 meta-training goals, the same 10 target goals", "train10", (("target", "target"),)),
     "maze-top": (
@@ -120,7 +125,12 @@ _SPECS: dict[str, tuple[str, str, str, tuple[tuple[str, str], ...]]] = {
         "top-train",
         (("aligned", "top-target"), ("misaligned", "bottom-target")),
     ),
-    "kitchen": ("kitchen", "23 meta-training subtask orderings, 10 target orderings (SiMPL's split)", "train", (("target", "target"),)),
+    "kitchen": (
+        "kitchen",
+        "23 meta-training subtask orderings, 10 target orderings (SiMPL's split)",
+        "train",
+        (("target", "target"),),
+    ),
 }
 
 
