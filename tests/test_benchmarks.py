@@ -8,16 +8,14 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
 from benchmarks import run as runner
 from benchmarks import stages as stages_mod
-from benchmarks.report import load_runs, summarise
+from benchmarks.report import load_runs
 from benchmarks.report import main as report_main
 from benchmarks.stages import DONE, FAILED, RUN, STAGE, plan
-from benchmarks.stats import bootstrap_ci, iqm, smooth, value_at
 from benchmarks.suite import SUITES_DIR, SuiteError, load_suite, parse_suite
 
 SMALL = {
@@ -144,7 +142,7 @@ def test_run_resume_skips_finished_and_reruns_a_broken_trial(tmp_path, monkeypat
     assert report_main([str(out)]) == 0
     rows = list(csv.DictReader((out / "results_tidy.csv").open()))
     assert {r["method"] for r in rows} == {"sac", "spirl"} and len(rows) == 2 * 2 * 2
-    for name in ("results.md", "curves.png", "curves.svg"):
+    for name in ("results.md", "summary.csv", "curves.png", "curves.svg", "profiles.png", "improvement.png"):
         assert (out / name).stat().st_size > 100
 
 
@@ -156,6 +154,13 @@ def test_maze_smoke_suite_end_to_end(tmp_path):
     assert all(len(r["episode"]) == 3 for r in runs)  # the same budget, conditioning episodes included
     assert [r["conditioning"].tolist() for r in runs if r["method"] == "dcmrl"] == [[1, 0, 0]]
     assert "| DCMRLMaze-target-v0 | dcmrl |" in (out / "results.md").read_text()
+    tidy = list(csv.DictReader((out / "results_tidy.csv").open()))
+    assert {r["meta_seed"] for r in tidy if r["base_method"] in ("simpl", "dcmrl")} == {"0"}  # the meta stage's seed
+    assert {r["meta_seed"] for r in tidy if r["base_method"] in ("sac", "spirl")} == {""}
+    assert [r["episode"] for r in tidy if r["method"] == "dcmrl"] == ["1", "2", "3"]
+    summary = list(csv.DictReader((out / "summary.csv").open()))
+    assert {r["metric"] for r in summary if r["method"] == "dcmrl"} >= {"conditioning", "final", "iqm_final", "prob_improvement_final"}
+    assert ("dcmrl", "simpl") in {(r["method"], r["versus"]) for r in summary if r["metric"] == "prob_improvement_final"}
     assert (out / "trajectories.png").stat().st_size > 1000  # the adaptation runs saved their paths
     assert (out / "meta_training.png").stat().st_size > 1000
 
@@ -183,55 +188,7 @@ def test_runner_argument_errors(capsys):
     assert runner.main(["nope"]) == 2
 
 
-# ---------------------------------------------------------------------------------------------- statistics
-def test_iqm_and_bootstrap_on_known_values():
-    assert iqm([1, 2, 3, 4, 5, 6, 7, 8]) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
-    assert iqm([0, 0, 0, 100]) == pytest.approx(0.0)  # the outlier is cut
-    point, low, high = bootstrap_ci([0.0, 1.0] * 10, seed=1)
-    assert point == 0.5 and 0.25 < low < 0.5 < high < 0.75
-    assert bootstrap_ci([0.0, 1.0] * 10, seed=1) == (point, low, high)  # seeded
-    assert bootstrap_ci([0.7]) == (0.7, 0.7, 0.7)
-    assert all(np.isnan(bootstrap_ci([])))
-
-
-def test_smoothing_and_value_at():
-    curve = [0, 0, 1, 1, 1]
-    assert value_at(curve, 5, window=2) == 1.0 and value_at(curve, 3, window=3) == pytest.approx(1 / 3)
-    assert np.isnan(value_at(curve, 6))
-    np.testing.assert_allclose(smooth(curve, 2), [0, 0, 0.5, 1, 1])
-
-
-def _fake_trial(out: Path, method: str, task: int, seed: int, successes: list[int]) -> None:
-    folder = out / "trial" / method / "DCMRLMaze-target-v0" / f"task{task}-seed{seed}-x"
-    (folder / RUN).mkdir(parents=True)
-    config = {"kind": "trial", "method": method, "name": method, "env": "DCMRLMaze-target-v0", "task": task, "seed": seed, "domain": "maze"}
-    (folder / STAGE).write_text(json.dumps(config))
-    (folder / DONE).write_text("{}")
-    with (folder / RUN / "episodes.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["episode", "env_steps", "return", "success"])
-        for k, s in enumerate(successes):
-            w.writerow([k, 100 * (k + 1), float(s), s])
-
-
-def test_report_statistics_on_hand_made_csvs(tmp_path):
-    # method "good": succeeds from episode 11 on in every run; "half": two runs always succeed, two never
-    for task in range(2):
-        for seed in range(2):
-            _fake_trial(tmp_path, "good", task, seed, [0] * 10 + [1] * 40)
-            _fake_trial(tmp_path, "half", task, seed, [int(task == 0)] * 50)
-    runs = load_runs(tmp_path)
-    rows = {r["method"]: r for r in summarise(runs, window=10)}
-    assert rows["good"]["runs"] == 4 and rows["good"]["ep20"][0] == 1.0 and rows["good"]["ep20"][1:] == (1.0, 1.0)
-    assert rows["half"]["ep20"][0] == 0.5 and rows["half"]["ep20"][1] <= 0.5 <= rows["half"]["ep20"][2]
-    assert rows["half"]["iqm_final"][0] == 0.5  # 4 runs: one cut from each end, mean of 0 and 1
-    assert rows["good"]["ep100"] is None  # beyond the 50-episode budget
-    assert report_main([str(tmp_path)]) == 0
-    table = (tmp_path / "results.md").read_text()
-    assert "| DCMRLMaze-target-v0 | good | 4 | 1.00 [1.00, 1.00] |" in table
-    assert "— |" in table
-
-
+# ---------------------------------------------------------------------------------------------- report (more in test_report.py)
 def test_report_errors(tmp_path, capsys):
     assert report_main([str(tmp_path / "missing")]) == 2
     assert report_main([str(tmp_path)]) == 2

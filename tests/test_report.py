@@ -1,0 +1,209 @@
+"""The benchmark report: the papers' scoring (conditioning apart, episodes from 1) and rliable's statistics."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmarks import stats
+from benchmarks.report import load_runs, load_tidy, method_pairs, summarise
+from benchmarks.report import main as report_main
+from benchmarks.stages import DONE, RUN, STAGE
+
+ENV = "DCMRLMaze-target-v0"
+
+
+def _fake_trial(out: Path, method: str, task: int, seed: int, successes: list[int], conditioning: int = 0, meta_key: str = "") -> None:
+    """A finished trial folder as the runner leaves it; ``conditioning`` first episodes are marked (adapt's schema)."""
+    folder = out / "trial" / method / ENV / f"task{task}-seed{seed}-x"
+    (folder / RUN).mkdir(parents=True)
+    base = "dcmrl" if meta_key else "sac"
+    config = {"kind": "trial", "method": base, "name": method, "env": ENV, "task": task, "seed": seed, "domain": "maze",
+              "inputs": [meta_key] if meta_key else []}
+    (folder / STAGE).write_text(json.dumps(config))
+    (folder / DONE).write_text("{}")
+    with (folder / RUN / "episodes.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["episode", "env_steps", "return", "success", *(["conditioning"] if meta_key else [])])
+        for k, s in enumerate(successes):  # adapt and the baselines count episodes from 0
+            w.writerow([k, 100 * (k + 1), float(s), s, *([int(k < conditioning)] if meta_key else [])])
+
+
+def _fake_meta(out: Path, method: str, seed: int, key: str) -> None:
+    folder = out / "meta" / f"{method}-seed{seed}-{key}"
+    folder.mkdir(parents=True)
+    (folder / STAGE).write_text(json.dumps({"kind": "meta", "method": method, "seed": seed}))
+
+
+def _summary(path: Path) -> dict[tuple[str, str, str], dict[str, str]]:
+    return {(r["method"], r["metric"], r["versus"]): r for r in csv.DictReader(path.open())}
+
+
+# ---------------------------------------------------------------------------------------------- scoring
+def test_window_scores_leave_the_conditioning_episodes_out():
+    score = [1, 1, 1, 0, 0, 1]
+    cond = [1, 1, 1, 0, 0, 0]
+    np.testing.assert_allclose(stats.window_scores(score, cond, window=3), [np.nan, np.nan, np.nan, 0, 0, 1 / 3])
+    np.testing.assert_allclose(stats.window_scores(score, None, window=2), [1, 1, 1, 0.5, 0, 0.5])
+    assert stats.score_at(score, cond, 4, window=3) == 0.0  # episodes 2-4: only episode 4 counts
+    assert np.isnan(stats.score_at(score, cond, 3, window=3))  # only conditioning episodes in the window
+    assert np.isnan(stats.score_at(score, cond, 7))  # beyond the run
+    assert stats.conditioning_score(score, cond) == 1.0 and np.isnan(stats.conditioning_score(score, [0] * 6))
+    assert stats.first_finetuning_episode(cond) == 4 and stats.first_finetuning_episode([0, 0]) == 1
+
+
+def test_report_scores_hand_made_episodes_csvs(tmp_path):
+    # "meta": 20 conditioning episodes, all successes, then 30 fine-tuning episodes: task 0 always, task 1 never
+    # "slow": 35 conditioning episodes, so the window of episode 30 (21-30) holds no fine-tuning episode
+    # "base": a baseline (no conditioning column) that succeeds only in its 30th episode (row 29 of its CSV)
+    _fake_meta(tmp_path, "dcmrl", 7, "abc123")
+    for task in range(2):
+        for seed in range(2):
+            _fake_trial(tmp_path, "meta", task, seed, [1] * 20 + [int(task == 0)] * 30, conditioning=20, meta_key="abc123")
+            _fake_trial(tmp_path, "slow", task, seed, [1] * 35 + [0] * 15, conditioning=35, meta_key="abc123")
+            _fake_trial(tmp_path, "base", task, seed, [0] * 29 + [1] + [0] * 20)
+    runs = load_runs(tmp_path)
+    assert {r["method"]: r["episode"][0] for r in runs} == {"meta": 1, "slow": 1, "base": 1}  # numbered from 1
+    rows = {r["method"]: r for r in summarise(runs, window=10, reps=200)}
+    assert rows["meta"]["conditioning"] == (1.0, 1.0, 1.0)  # conditioning episodes scored on their own
+    assert rows["meta"]["ep30"][0] == 0.5 and rows["meta"]["ep50"][0] == 0.5  # and left out of the episode scores
+    assert rows["meta"]["ep30"][1:] == (0.5, 0.5)  # within each task the runs agree: a stratified interval has no width
+    assert rows["slow"]["ep30"] is None and rows["slow"]["ep50"][0] == 0.0  # no fine-tuning episode in 21-30: empty
+    assert rows["base"]["conditioning"] is None and rows["base"]["ep30"][0] == pytest.approx(0.1)  # episodes 21-30
+    assert rows["base"]["final"][0] == 0.0  # episodes 41-50
+    assert "ep100" not in rows["meta"]  # beyond the 50-episode budget: not a column
+
+    assert report_main([str(tmp_path), "--reps", "200"]) == 0
+    summary = _summary(tmp_path / "summary.csv")
+    assert list(csv.reader((tmp_path / "summary.csv").open()))[0] == ["method", "env", "metric", "mean", "ci_low", "ci_high", "runs", "versus"]
+    assert float(summary["meta", "conditioning", ""]["mean"]) == 1.0 and summary["meta", "conditioning", ""]["runs"] == "4"
+    assert float(summary["meta", "ep30", ""]["mean"]) == 0.5
+    assert ("slow", "ep30", "") not in summary and ("base", "conditioning", "") not in summary  # empty: omitted
+    assert {m for (m, metric, _) in summary if metric == "iqm_final"} == {"meta", "slow", "base"}
+    poi = {(m, v): r for (m, metric, v), r in summary.items() if metric == "prob_improvement_final"}
+    assert set(poi) == {("meta", "slow"), ("meta", "base"), ("slow", "base")}
+    assert float(poi["meta", "base"]["mean"]) == 0.75  # task 0: 1 vs 0 always; task 1: 0 vs 0, a tie
+    assert ("meta", "prob_improvement_ep50", "base") in summary
+
+    tidy = list(csv.DictReader((tmp_path / "results_tidy.csv").open()))
+    first = next(r for r in tidy if r["method"] == "meta")
+    assert first["episode"] == "1" and first["conditioning"] == "1" and first["meta_seed"] == "7"
+    assert {r["meta_seed"] for r in tidy if r["method"] == "base"} == {""}
+    table = (tmp_path / "results.md").read_text()
+    assert "| conditioning | ep 30 | ep 50 | final |" in table and "ep 100" not in table
+    assert "| DCMRLMaze-target-v0 | meta | 4 | 1.00 [1.00, 1.00] | 0.50 [0.50, 0.50] |" in table
+    assert "| DCMRLMaze-target-v0 | meta | base | 0.75 [0.75, 0.75] | 0.75 [0.75, 0.75] | meta better |" in table
+    for name in ("curves.png", "curves.svg", "profiles.png", "improvement.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+
+    # the same report again from the tidy file alone
+    again = tmp_path / "again"
+    assert report_main(["--from-tidy", str(tmp_path / "results_tidy.csv"), "--out", str(again), "--reps", "200"]) == 0
+    for name in ("results.md", "summary.csv", "results_tidy.csv"):
+        assert (again / name).read_text() == (tmp_path / name).read_text()
+
+
+def test_an_older_tidy_file_counts_from_0_and_takes_meta_seeds_from_the_suite(tmp_path):
+    path = tmp_path / "results_tidy.csv"
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["method", "base_method", "env", "task", "seed", "episode", "env_steps", "return", "success", "score", "conditioning"])
+        for k in range(3):
+            w.writerow(["dcmrl", "dcmrl", ENV, 0, 1, k, 10 * k, 0.0, 0, 0.0, int(k == 0)])
+            w.writerow(["sac", "sac", ENV, 0, 1, k, 10 * k, 1.0, 1, 1.0, 0])
+    from benchmarks.suite import load_suite
+
+    runs = {r["method"]: r for r in load_tidy(path, load_suite("maze-quick"))}  # meta_seed: 0 for every trial
+    assert runs["dcmrl"]["episode"].tolist() == [1, 2, 3] and runs["dcmrl"]["conditioning"].tolist() == [1, 0, 0]
+    assert runs["dcmrl"]["meta_seed"] == 0 and runs["sac"]["meta_seed"] is None
+    assert load_tidy(path)[0]["meta_seed"] is None  # no suite, no column: unknown
+
+
+def test_method_pairs_put_the_more_elaborate_method_first():
+    base = {m: m for m in ("sac", "spirl", "simpl", "dcmrl")} | {"dcmrl-vq": "dcmrl"}
+    pairs = method_pairs(["sac", "spirl", "simpl", "dcmrl", "dcmrl-vq"], base)
+    assert ("dcmrl", "simpl") in pairs and ("simpl", "spirl") in pairs and ("dcmrl", "spirl") in pairs and ("spirl", "sac") in pairs
+    assert ("dcmrl", "dcmrl-vq") in pairs and len(pairs) == 10
+
+
+# ---------------------------------------------------------------------------------------------- rliable
+MATRIX = np.array([[0.1, 0.5, 0.9], [0.3, 0.4, 1.0], [0.0, 0.8, 0.7], [0.2, 0.6, 0.95]])  # 4 runs x 3 tasks
+OTHER = np.array([[0.0, 0.5, 0.6], [0.1, 0.3, 0.8], [0.2, 0.2, 0.9]])  # 3 runs x 3 tasks
+
+
+def test_wrappers_give_rliables_own_numbers():
+    from rliable import library as rly
+    from rliable import metrics
+
+    funcs = {"mean": metrics.aggregate_mean, "median": metrics.aggregate_median, "iqm": metrics.aggregate_iqm}
+    ours = stats.aggregate_estimates(MATRIX, reps=500, seed=3)
+    np.random.seed(3)  # rliable's bootstrap draws from NumPy's global generator
+    point, interval = rly.get_interval_estimates({"a": MATRIX}, lambda x: np.array([f(x) for f in funcs.values()]), reps=500)
+    for k, name in enumerate(funcs):
+        assert ours[name] == (pytest.approx(point["a"][k]), pytest.approx(interval["a"][0, k]), pytest.approx(interval["a"][1, k]))
+    assert ours["iqm"][0] == pytest.approx(stats.iqm(MATRIX.ravel()))
+
+    p, low, high = stats.probability_of_improvement(MATRIX, OTHER, reps=300, seed=4)
+    np.random.seed(4)
+    point, interval = rly.get_interval_estimates({"a": [MATRIX, OTHER]}, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=300)
+    assert (p, low, high) == (pytest.approx(point["a"][0]), pytest.approx(interval["a"][0, 0]), pytest.approx(interval["a"][1, 0]))
+
+    taus = np.linspace(0, 1, 11)
+    profiles, cis = stats.performance_profiles({"a": MATRIX}, taus, reps=200, seed=5)
+    np.random.seed(5)
+    direct, direct_cis = rly.create_performance_profile({"a": MATRIX}, taus, reps=200)
+    np.testing.assert_allclose(profiles["a"], direct["a"])
+    np.testing.assert_allclose(cis["a"], direct_cis["a"])
+
+    curves = np.stack([MATRIX, MATRIX[::-1] * 0.5], axis=-1)  # runs x tasks x 2 episodes
+    mean, low, high = stats.curve_estimates(curves, reps=200, seed=6)
+    np.random.seed(6)
+    point, interval = rly.get_interval_estimates({"a": curves}, lambda x: np.mean(x, axis=(0, 1)), reps=200)
+    np.testing.assert_allclose(mean, point["a"])
+    np.testing.assert_allclose(np.stack([low, high]), interval["a"])
+
+
+def test_bootstraps_are_seeded_and_leave_numpys_generator_alone():
+    np.random.seed(123)
+    before = np.random.get_state()[1].copy()
+    a = stats.aggregate_estimates(MATRIX, reps=300, seed=0)
+    assert np.array_equal(np.random.get_state()[1], before)
+    assert stats.aggregate_estimates(MATRIX, reps=300, seed=0) == a
+    assert stats.aggregate_estimates(MATRIX, reps=300, seed=1) != a
+
+
+def test_interval_widths_on_known_cases():
+    constant = np.full((5, 3), 0.4)
+    assert stats.aggregate_estimates(constant, reps=200) == {a: (pytest.approx(0.4),) * 3 for a in stats.AGGREGATES}
+    # 100 runs of one task, half successes: the mean's 95% interval is about 0.5 +- 1.96 * 0.05
+    coin = np.array([[0.0], [1.0]] * 50)
+    _, low, high = stats.aggregate_estimates(coin, ("mean",), reps=4000)["mean"]
+    assert low == pytest.approx(0.402, abs=0.015) and high == pytest.approx(0.598, abs=0.015)
+    _, low90, high90 = stats.aggregate_estimates(coin, ("mean",), confidence=0.90, reps=4000)["mean"]
+    assert low < low90 < 0.5 < high90 < high  # a 90% interval is not a 95% one: narrower, inside it
+    assert high90 - low90 == pytest.approx(2 * 1.645 * 0.05, abs=0.02)
+    # stratified: tasks differ, runs within a task agree -> no uncertainty left; pooled runs -> some
+    strata = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 1.0]])
+    assert stats.aggregate_estimates(strata, ("mean",), reps=300)["mean"] == (0.5, 0.5, 0.5)
+    m = stats.score_matrix([0, 0, 0, 1, 1, 1], [0, 0, 0, 1, 1, 1])
+    _, low, high = stats.aggregate_estimates(m.pooled(), ("mean",), reps=300)["mean"]
+    assert low < 0.5 < high
+    # probability of improvement: dominance is 1 with no width, identical runs are a tie
+    assert stats.probability_of_improvement(MATRIX + 2, MATRIX, reps=200) == (1.0, 1.0, 1.0)
+    assert stats.probability_of_improvement(MATRIX, MATRIX, reps=200)[0] == 0.5
+    assert stats.probability_of_improvement(OTHER, MATRIX, reps=200)[0] == pytest.approx(
+        1 - stats.probability_of_improvement(MATRIX, OTHER, reps=200)[0])
+
+
+def test_score_matrix_groups_runs_by_task_and_pools_unequal_counts():
+    m = stats.score_matrix([1, 0, 1, 0], [0.1, 0.2, 0.3, float("nan")])
+    assert not m.stratified and m.values.shape == (3, 1) and "task 0: 1, task 1: 2" in m.note
+    m = stats.score_matrix([1, 0, 1, 0], [0.1, 0.2, 0.3, 0.4])
+    assert m.stratified and m.tasks == (0, 1) and m.values.tolist() == [[0.2, 0.1], [0.4, 0.3]]
+    assert stats.score_matrix([0, 1], [float("nan")] * 2) is None
+    x, y = stats.aligned(m, stats.score_matrix([0], [0.5]))
+    assert x.values.shape == (4, 1) and y.values.shape == (1, 1) and "pooled" in x.note
