@@ -274,8 +274,8 @@ def run_values(group: list[dict[str, Any]], metric: str, window: int) -> list[fl
     return [stats.score_at(r["score"], r["conditioning"], int(metric[2:]), window) for r in group]
 
 
-def matrix_of(group: list[dict[str, Any]], metric: str, window: int) -> Optional[stats.Matrix]:
-    return stats.score_matrix([r["task"] for r in group], run_values(group, metric, window))
+def matrix_of(group: list[dict[str, Any]], metric: str, window: int, pool_single: bool = True) -> Optional[stats.Matrix]:
+    return stats.score_matrix([r["task"] for r in group], run_values(group, metric, window), pool_single=pool_single)
 
 
 def summarise(runs: list[dict[str, Any]], window: int, seed: int = 0, reps: Optional[int] = None) -> list[dict[str, Any]]:
@@ -329,7 +329,8 @@ def improvements(runs: list[dict[str, Any]], window: int, seed: int = 0, reps: O
             if at != "final" and at > longest:
                 continue
             metric = "final" if at == "final" else f"ep{at}"
-            matrices = {m: matrix_of(groups[m], metric, window) for m in methods}
+            # one run per task stays unpooled: P(X > Y) compares runs on the same task (then without an interval)
+            matrices = {m: matrix_of(groups[m], metric, window, pool_single=False) for m in methods}
             for x, y in method_pairs(methods, base):
                 if matrices[x] is None or matrices[y] is None:
                     continue
@@ -360,12 +361,16 @@ def _fmt(cell: Optional[tuple[float, float, float]]) -> str:
     if cell is None:
         return "—"
     point, low, high = cell
+    if not (np.isfinite(low) and np.isfinite(high)):
+        return f"{point:.2f}"  # one run (per task): no interval
     return f"{point:.2f} [{low:.2f}, {high:.2f}]"
 
 
 def verdict(x: str, y: str, cell: tuple[float, float, float]) -> str:
     """A claim only when the interval of P(X > Y) lies entirely on one side of 0.5."""
     _, low, high = cell
+    if not (np.isfinite(low) and np.isfinite(high)):
+        return "no interval (one run per task): no claim"
     if low > 0.5:
         return f"{x} better"
     if high < 0.5:
@@ -380,18 +385,19 @@ def markdown_report(rows: list[dict[str, Any]], pois: list[dict[str, Any]], doma
         f"episode K is its mean over its non-conditioning episodes among K-{window - 1}..K (empty when there is none); "
         "`conditioning` is the meta-learners' mean over their conditioning episodes (contexts from the prior), "
         "which the papers do not log. Mean over runs (task x seed) with a 95% stratified bootstrap interval "
-        "(rliable: runs resampled within each target task); median and IQM (interquartile mean) of the final value likewise.",
+        "(rliable: runs resampled within each target task); IQM (interquartile mean of the runs) and median (rliable's: "
+        "of the per-task means) of the final value likewise.",
         "",
-        "| target env | method | runs | conditioning | " + " | ".join(f"ep {e}" for e in eps) + " | final | IQM final | median final |",
-        "| --- | --- | ---: | ---: | " + " | ".join("---:" for _ in eps) + " | ---: | ---: | ---: |",
+        "| target env | method | runs | conditioning | " + "".join(f"ep {e} | " for e in eps) + "final | IQM final | median final |",
+        "| --- | --- | ---: | ---: | " + "".join("---: | " for _ in eps) + "---: | ---: | ---: |",
     ]
     notes = []
     for r in rows:
         cells = [_fmt(r.get(f"ep{e}")) for e in eps]
         final = _fmt(r["final"]) + (f" (ep {r['episodes']})" if r["same_length"] else "")
         lines.append(
-            f"| {r['env']} | {r['method']} | {r['runs']} | {_fmt(r['conditioning'])} | " + " | ".join(cells)
-            + f"{' | ' if cells else ''}{final} | {_fmt(r.get('iqm_final'))} | {_fmt(r.get('median_final'))} |"
+            f"| {r['env']} | {r['method']} | {r['runs']} | {_fmt(r['conditioning'])} | " + "".join(f"{c} | " for c in cells)
+            + f"{final} | {_fmt(r.get('iqm_final'))} | {_fmt(r.get('median_final'))} |"
         )
         notes += [f"{r['env']} {r['method']}: {n}" for n in r["notes"]]
     if pois:

@@ -106,12 +106,17 @@ class Matrix:
         return Matrix(flat, self.tasks, False, why or "runs pooled, bootstrap not stratified")
 
 
-def score_matrix(tasks: Sequence[Any], values: Sequence[Any], drop_nan: bool = True) -> Optional[Matrix]:
+SINGLE_NOTE = "one run per target task, nothing to resample within a task: runs pooled, the interval is over tasks"
+
+
+def score_matrix(tasks: Sequence[Any], values: Sequence[Any], drop_nan: bool = True, pool_single: bool = True) -> Optional[Matrix]:
     """Group per-run ``values`` (scalars, or equal-length arrays for curves) by ``tasks``.
 
     A runs x tasks (x episodes) matrix. With ``drop_nan`` a run whose scalar value is NaN is left
     out. ``None`` when no run is left. With unequal run counts per task the runs are pooled into one
-    column (an ordinary bootstrap over runs), and the note says so.
+    column (an ordinary bootstrap over runs), and the note says so; so are they, with
+    ``pool_single``, when every task has one run (a stratified bootstrap would have nothing to
+    resample and give zero-width intervals).
     """
     by_task: dict[Any, list[np.ndarray]] = {}
     for t, x in zip(tasks, values):
@@ -124,7 +129,10 @@ def score_matrix(tasks: Sequence[Any], values: Sequence[Any], drop_nan: bool = T
     order = tuple(sorted(by_task))
     counts = {t: len(by_task[t]) for t in order}
     if len(set(counts.values())) == 1:
-        return Matrix(np.stack([np.stack(by_task[t]) for t in order], axis=1), order, True)
+        matrix = Matrix(np.stack([np.stack(by_task[t]) for t in order], axis=1), order, True)
+        if pool_single and matrix.values.shape[0] == 1 and len(order) > 1:
+            return matrix.pooled(SINGLE_NOTE)
+        return matrix
     pooled = np.stack([x for t in order for x in by_task[t]])[:, None]
     note = "unequal runs per task (" + ", ".join(f"task {t}: {n}" for t, n in counts.items()) + "): runs pooled, bootstrap not stratified"
     return Matrix(pooled, order, False, note)
@@ -165,7 +173,7 @@ def _metrics() -> Any:
 
 
 def aggregate_functions() -> dict[str, Callable[[np.ndarray], float]]:
-    """rliable's aggregates over a runs x tasks matrix: mean, median, IQM (25% trimmed mean)."""
+    """rliable's aggregates over a runs x tasks matrix: mean and median of the per-task means, IQM (25% trimmed mean) of all runs."""
     m = _metrics()
     return {"mean": m.aggregate_mean, "median": m.aggregate_median, "iqm": m.aggregate_iqm}
 
@@ -195,14 +203,18 @@ def aggregate_estimates(
 ) -> dict[str, tuple[float, float, float]]:
     """``{aggregate: (point, low, high)}``: rliable's stratified-bootstrap percentile intervals.
 
-    ``matrix`` is runs x tasks (rows: runs, columns: target tasks, the strata). A single run gives a
-    zero-width interval at its value.
+    ``matrix`` is runs x tasks (rows: runs, columns: target tasks, the strata). rliable's median is
+    the median of the per-task means (of the runs, for a pooled matrix); its mean the mean of the
+    per-task means; its IQM the interquartile mean of all runs. With one run per task there is
+    nothing to resample: the bounds are NaN (see :func:`score_matrix`'s pooling).
     """
     values = matrix.values if isinstance(matrix, Matrix) else np.asarray(matrix, dtype=np.float64)
     funcs = aggregate_functions()
+    if isinstance(matrix, Matrix) and not matrix.stratified:
+        funcs["median"] = np.median  # pooled runs are one column: rliable's median of task means would be their mean
     chosen = [funcs[a] for a in aggregates]
     if values.shape[0] == 1:
-        return {a: (float(f(values)),) * 3 for a, f in zip(aggregates, chosen)}  # type: ignore[misc]
+        return {a: (float(f(values)), float("nan"), float("nan")) for a, f in zip(aggregates, chosen)}
     point, interval = _interval(values, lambda x: np.array([f(x) for f in chosen]), confidence, reps, seed)
     return {a: (float(point[k]), float(interval[0, k]), float(interval[1, k])) for k, a in enumerate(aggregates)}
 
@@ -216,15 +228,15 @@ def probability_of_improvement(
     seed: int = 0,
 ) -> tuple[float, float, float]:
     """P(X > Y) averaged over tasks (ties count one half) and its interval (rliable: each method's runs
-    resampled independently within each task). Both matrices need the same tasks (columns)."""
+    resampled independently within each task). Both matrices need the same tasks (columns). With one
+    run per task for either method the bounds are NaN: resampling it would only show the other's spread."""
     a = x.values if isinstance(x, Matrix) else np.asarray(x, dtype=np.float64)
     b = y.values if isinstance(y, Matrix) else np.asarray(y, dtype=np.float64)
     if a.shape[1] != b.shape[1]:
         raise ValueError(f"probability of improvement needs the same tasks: {a.shape[1]} and {b.shape[1]} columns")
     poi = _metrics().probability_of_improvement
-    if a.shape[0] == 1 and b.shape[0] == 1:  # one run each: every resample is the data itself
-        p = float(poi(a, b))
-        return p, p, p
+    if a.shape[0] == 1 or b.shape[0] == 1:
+        return float(poi(a, b)), float("nan"), float("nan")
     point, interval = _interval([a, b], lambda s, t: np.array([poi(s, t)]), confidence, reps, seed)
     return float(point[0]), float(interval[0, 0]), float(interval[1, 0])
 
@@ -234,7 +246,7 @@ def curve_estimates(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean over runs and tasks at every episode of ``curves[run, task, episode]``, with stratified intervals.
 
-    NaN entries (a run with no score there) are left out of the mean.
+    NaN entries (a run with no score there) are left out of the mean. One run per task: NaN bounds.
     """
     def func(s: np.ndarray) -> np.ndarray:
         with warnings.catch_warnings():
@@ -243,7 +255,7 @@ def curve_estimates(
 
     if curves.shape[0] == 1:
         m = func(curves)
-        return m, m.copy(), m.copy()
+        return m, np.full_like(m, np.nan), np.full_like(m, np.nan)
     point, interval = _interval(curves, func, confidence, reps, seed)
     return point, interval[0], interval[1]
 

@@ -207,3 +207,34 @@ def test_score_matrix_groups_runs_by_task_and_pools_unequal_counts():
     assert stats.score_matrix([0, 1], [float("nan")] * 2) is None
     x, y = stats.aligned(m, stats.score_matrix([0], [0.5]))
     assert x.values.shape == (4, 1) and y.values.shape == (1, 1) and "pooled" in x.note
+
+
+def test_one_run_per_task_is_pooled_for_intervals_and_makes_no_claim(tmp_path):
+    m = stats.score_matrix([0, 1, 2], [0.0, 0.5, 1.0])
+    assert not m.stratified and m.values.shape == (3, 1) and m.note == stats.SINGLE_NOTE
+    _, low, high = stats.aggregate_estimates(m, ("mean",), reps=300)["mean"]
+    assert low < 0.5 < high  # the interval is over tasks, not a zero-width stratified one
+    point, low, high = stats.aggregate_estimates(np.array([[0.7]]), ("mean",))["mean"]
+    assert point == 0.7 and np.isnan(low) and np.isnan(high)  # one run: no interval
+    one = stats.score_matrix([0, 1, 2], [1.0, 1.0, 0.0], pool_single=False)
+    assert one.stratified and one.values.shape == (1, 3)
+    p, low, high = stats.probability_of_improvement(one.values, np.zeros((1, 3)))
+    assert p == pytest.approx(5 / 6) and np.isnan(low) and np.isnan(high)
+
+    for task in range(3):  # one seed per task, as in kitchen-quick
+        _fake_trial(tmp_path, "meta", task, 0, [0] * 5 + [1] * 15, conditioning=5, meta_key="k")
+        _fake_trial(tmp_path, "base", task, 0, [0] * 20)
+    assert report_main([str(tmp_path), "--reps", "200"]) == 0
+    table = (tmp_path / "results.md").read_text()
+    assert "| DCMRLMaze-target-v0 | meta | base | 1.00 | no interval (one run per task): no claim |" in table
+    assert stats.SINGLE_NOTE in table
+    summary = _summary(tmp_path / "summary.csv")
+    assert summary["meta", "prob_improvement_final", "base"]["ci_low"] == ""
+
+
+def test_median_is_rliables_median_of_task_means_and_of_runs_when_pooled():
+    m = stats.score_matrix([0, 0, 1, 1, 2, 2], [0.0, 1.0, 0.2, 0.2, 0.9, 0.9])  # task means 0.5, 0.2, 0.9
+    assert stats.aggregate_estimates(m, ("median",), reps=100)["median"][0] == pytest.approx(0.5)
+    pooled = stats.score_matrix([0, 1, 2], [0.0, 0.1, 0.9])  # one run per task: pooled
+    assert stats.aggregate_estimates(pooled, ("median", "mean"), reps=100) == {
+        "median": (pytest.approx(0.1), pytest.approx(0.0), pytest.approx(0.9)), "mean": (pytest.approx(1 / 3), pytest.approx(0.0), pytest.approx(0.9))}
