@@ -140,7 +140,7 @@ def test_run_resume_skips_finished_and_reruns_a_broken_trial(tmp_path, monkeypat
 
     # the report reads every trial
     assert report_main([str(out)]) == 0
-    rows = list(csv.DictReader((out / "results_tidy.csv").open()))
+    rows = list(csv.DictReader((out / "results_tidy.csv").read_text().splitlines()))
     assert {r["method"] for r in rows} == {"sac", "spirl"} and len(rows) == 2 * 2 * 2
     for name in ("results.md", "summary.csv", "curves.png", "curves.svg", "profiles.png", "improvement.png"):
         assert (out / name).stat().st_size > 100
@@ -154,11 +154,11 @@ def test_maze_smoke_suite_end_to_end(tmp_path):
     assert all(len(r["episode"]) == 3 for r in runs)  # the same budget, conditioning episodes included
     assert [r["conditioning"].tolist() for r in runs if r["method"] == "dcmrl"] == [[1, 0, 0]]
     assert "| DCMRLMaze-target-v0 | dcmrl |" in (out / "results.md").read_text()
-    tidy = list(csv.DictReader((out / "results_tidy.csv").open()))
+    tidy = list(csv.DictReader((out / "results_tidy.csv").read_text().splitlines()))
     assert {r["meta_seed"] for r in tidy if r["base_method"] in ("simpl", "dcmrl")} == {"0"}  # the meta stage's seed
     assert {r["meta_seed"] for r in tidy if r["base_method"] in ("sac", "spirl")} == {""}
     assert [r["episode"] for r in tidy if r["method"] == "dcmrl"] == ["1", "2", "3"]
-    summary = list(csv.DictReader((out / "summary.csv").open()))
+    summary = list(csv.DictReader((out / "summary.csv").read_text().splitlines()))
     assert {r["metric"] for r in summary if r["method"] == "dcmrl"} >= {"conditioning", "final", "iqm_final", "prob_improvement_final"}
     assert ("dcmrl", "simpl") in {(r["method"], r["versus"]) for r in summary if r["metric"] == "prob_improvement_final"}
     assert (out / "trajectories.png").stat().st_size > 1000  # the adaptation runs saved their paths

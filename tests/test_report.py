@@ -40,7 +40,7 @@ def _fake_meta(out: Path, method: str, seed: int, key: str) -> None:
 
 
 def _summary(path: Path) -> dict[tuple[str, str, str], dict[str, str]]:
-    return {(r["method"], r["metric"], r["versus"]): r for r in csv.DictReader(path.open())}
+    return {(r["method"], r["metric"], r["versus"]): r for r in csv.DictReader(path.read_text().splitlines())}
 
 
 # ---------------------------------------------------------------------------------------------- scoring
@@ -79,7 +79,7 @@ def test_report_scores_hand_made_episodes_csvs(tmp_path):
 
     assert report_main([str(tmp_path), "--reps", "200"]) == 0
     summary = _summary(tmp_path / "summary.csv")
-    assert list(csv.reader((tmp_path / "summary.csv").open()))[0] == ["method", "env", "metric", "mean", "ci_low", "ci_high", "runs", "versus"]
+    assert list(csv.reader((tmp_path / "summary.csv").read_text().splitlines()))[0] == ["method", "env", "metric", "mean", "ci_low", "ci_high", "runs", "versus"]
     assert float(summary["meta", "conditioning", ""]["mean"]) == 1.0 and summary["meta", "conditioning", ""]["runs"] == "4"
     assert float(summary["meta", "ep30", ""]["mean"]) == 0.5
     assert ("slow", "ep30", "") not in summary and ("base", "conditioning", "") not in summary  # empty: omitted
@@ -89,7 +89,7 @@ def test_report_scores_hand_made_episodes_csvs(tmp_path):
     assert float(poi["meta", "base"]["mean"]) == 0.75  # task 0: 1 vs 0 always; task 1: 0 vs 0, a tie
     assert ("meta", "prob_improvement_ep50", "base") in summary
 
-    tidy = list(csv.DictReader((tmp_path / "results_tidy.csv").open()))
+    tidy = list(csv.DictReader((tmp_path / "results_tidy.csv").read_text().splitlines()))
     first = next(r for r in tidy if r["method"] == "meta")
     assert first["episode"] == "1" and first["conditioning"] == "1" and first["meta_seed"] == "7"
     assert {r["meta_seed"] for r in tidy if r["method"] == "base"} == {""}
