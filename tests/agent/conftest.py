@@ -38,7 +38,7 @@ def write_maze_dataset(dataset_id: str, episodes: int, steps: int, seed: int) ->
     rng = np.random.default_rng(seed)
     buffers = []
     for ep in range(episodes):
-        obs, _ = env.reset(seed=seed * 1000 + ep)
+        obs, _ = env.reset(seed=seed * 1000 + ep, options={"task_id": (7 * ep + seed) % 40})  # spread goals
         controller = WaypointController(env.unwrapped.layout, env.unwrapped.task.goal)
         observations, actions, rewards, terms, truncs = [obs], [], [], [], []
         for t in range(steps):
