@@ -101,7 +101,7 @@ def plan(suite: Suite) -> list[Stage]:
     for method in suite.methods:
         if method.method not in META_METHODS:
             continue
-        for seed in suite.meta_seeds():
+        for seed in suite.meta_seeds(method):
             metas[method.name, seed] = add(
                 "meta", f"{method.name}-seed{seed}",
                 {"method": method.method, "args": list(method.args), "env": suite.meta_env(method),
@@ -111,8 +111,8 @@ def plan(suite: Suite) -> list[Stage]:
             )
     for method in suite.methods:
         for target in suite.targets:
-            for task in target.tasks:
-                for seed in suite.seeds:
+            for task in method.tasks if method.tasks is not None else target.tasks:
+                for seed in suite.trial_seeds(method):
                     config = {
                         "method": method.method, "name": method.name, "args": list(method.args),
                         "env": target.env, "task": task, "seed": seed, "preset": suite.preset,
@@ -127,7 +127,19 @@ def plan(suite: Suite) -> list[Stage]:
                     else:
                         deps = ()
                     add("trial", f"{method.name}/{target.env}/task{task}-seed{seed}", config, deps)
-    return stages
+    return sorted(stages, key=_run_order)
+
+
+def _run_order(stage: Stage) -> tuple[int, float, int]:
+    """Seed by seed: every method's seed-0 meta-training and trials before seed 1's (SAC, the
+    costliest and least informative, last), so an interrupted suite leaves complete groups.
+    The runner starts any stage whose inputs are done in this order."""
+    c = stage.config
+    if stage.kind in ("dataset", "skills"):
+        return (0, 0.0, 0)
+    method = c.get("method")
+    rank = {"meta": 0}.get(stage.kind, 1 if method in META_METHODS else 2 if method == "spirl" else 3)
+    return (1, float("inf") if method == "sac" else float(c.get("seed", 0)), rank)
 
 
 # ---------------------------------------------------------------------------------------------- running

@@ -20,6 +20,7 @@ A suite (every field checked, errors name the field)::
       - dcmrl
       - {name: dcmrl-no-gqvae, method: dcmrl, args: [--no-gqvae]}
       - {name: dcmrl-40-tasks, method: dcmrl, meta_train_env: DCMRLMaze-train-v0}
+      - {name: sac, method: sac, tasks: [0, 1, 2], seeds: [0]}   # fewer trials for one method
 """
 
 from __future__ import annotations
@@ -48,6 +49,8 @@ class Method:
     method: str
     args: tuple[str, ...] = ()
     meta_train_env: Optional[str] = None  # overrides the suite's (meta methods only)
+    tasks: Optional[tuple[int, ...]] = None  # overrides every target's tasks (e.g. SAC on fewer tasks)
+    seeds: Optional[tuple[int, ...]] = None  # overrides the suite's trial seeds
 
 
 @dataclass(frozen=True)
@@ -76,9 +79,13 @@ class Suite:
     def meta_env(self, method: Method) -> str:
         return method.meta_train_env or self.meta_train_env
 
-    def meta_seeds(self) -> tuple[int, ...]:
-        """Seeds of the meta-training runs: ``meta_seed`` alone, or one per trial seed."""
-        return self.seeds if self.meta_seed is None else (self.meta_seed,)
+    def meta_seeds(self, method: Optional[Method] = None) -> tuple[int, ...]:
+        """Seeds of the meta-training runs (of ``method``): ``meta_seed`` alone, or one per trial seed."""
+        return self.trial_seeds(method) if self.meta_seed is None else (self.meta_seed,)
+
+    def trial_seeds(self, method: Optional[Method] = None) -> tuple[int, ...]:
+        """The trial seeds of ``method``: its own ``seeds``, else the suite's."""
+        return method.seeds if method is not None and method.seeds is not None else self.seeds
 
     def meta_seed_of(self, seed: int) -> int:
         return seed if self.meta_seed is None else self.meta_seed
@@ -121,7 +128,7 @@ def _method(entry: Any, k: int, domain: str) -> Method:
         entry = {"name": entry, "method": entry}
     if not isinstance(entry, dict):
         raise SuiteError(f"field '{where}' must be a method name or a mapping, got {entry!r}")
-    unknown = set(entry) - {"name", "method", "args", "meta_train_env"}
+    unknown = set(entry) - {"name", "method", "args", "meta_train_env", "tasks", "seeds"}
     if unknown:
         raise SuiteError(f"field '{where}' has unknown key(s) {sorted(unknown)}")
     method = _need(entry, "method", str, f"{where}.")
@@ -138,7 +145,9 @@ def _method(entry: Any, k: int, domain: str) -> Method:
         if method not in META_METHODS:
             raise SuiteError(f"field '{where}.meta_train_env' only applies to {', '.join(META_METHODS)}")
         _env_id(meta_env, f"{where}.meta_train_env", domain)
-    return Method(name=name, method=method, args=tuple(args), meta_train_env=meta_env)
+    tasks = _int_list(entry["tasks"], f"{where}.tasks") if "tasks" in entry else None
+    seeds = _int_list(entry["seeds"], f"{where}.seeds") if "seeds" in entry else None
+    return Method(name=name, method=method, args=tuple(args), meta_train_env=meta_env, tasks=tasks, seeds=seeds)
 
 
 def parse_suite(data: Any, source: str = "<suite>") -> Suite:

@@ -1,0 +1,20 @@
+name: maze-evidence
+description: >-
+  The project's main maze result. Quick presets; SiMPL and DCMRL meta-trained on the paper's 40-task
+  family (3 meta-training seeds, 100 epochs each to fit a 2-core CPU), each adapted to all 10 target
+  tasks (20 conditioning + 80 fine-tuning episodes); SPiRL on the 10 tasks x 3 seeds; SAC on 3 tasks
+  x 1 seed (the papers put it near zero). Stages run seed by seed, so a partial run has whole groups.
+domain: maze
+preset: quick
+dataset: {preset: quick, seed: 0}
+meta_train_env: DCMRLMaze-train-v0
+target_env: DCMRLMaze-target-v0
+tasks: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+seeds: [0, 1, 2]
+episodes: 100
+condition_episodes: 20
+methods:
+  - {name: dcmrl, method: dcmrl, args: [--epochs, "100"]}
+  - {name: simpl, method: simpl, args: [--epochs, "100"]}
+  - spirl
+  - {name: sac, method: sac, tasks: [0, 1, 2], seeds: [0]}
