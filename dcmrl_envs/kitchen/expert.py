@@ -92,11 +92,11 @@ class ExpertConfig:
     extra steps of each grasp hold.
     """
 
-    max_pos_step: float = 0.035
+    max_pos_step: float = 0.06
     """largest position error (m) the operational-space controller acts on in one step"""
     max_rot_step: float = 0.15
     """largest orientation error (rad) acted on in one step"""
-    gain: float = 0.6
+    gain: float = 0.8
     """fraction of the clipped error to remove per step"""
     damping: float = 0.05
     """damped-least-squares lambda"""
@@ -106,7 +106,7 @@ class ExpertConfig:
     """cap on commanded arm joint speeds (rad/s)"""
     limit_margin: float = 0.12
     """soft band (rad) inside each joint limit where outward motion is locked"""
-    feedforward: float = 0.5
+    feedforward: float = 1.0
     """fraction of the in-step motion fed forward into the servo target"""
     start_pose_std: float = 0.1
     """std (rad) of the joint offsets of a posture visited first (0: start from the reset posture)"""
@@ -116,6 +116,24 @@ class ExpertConfig:
     """range of the per-episode factor on the Cartesian step"""
     hold_range: tuple[int, int] = (0, 4)
     """range of extra steps added to each grasp hold"""
+    burner_yaw: float = -0.3
+    """yaw (rad, about world z) of the hand on a burner knob"""
+    burner_stop: float = -0.8
+    """knob angle (rad) where the roll stops (the burner counts below about -0.59)"""
+    door_lead: float = 0.25
+    """how far (rad of door angle) the hand's target runs ahead of the door while pulling"""
+    door_pull_speed: float = 0.8
+    """speed factor of the door pulls"""
+    microwave_stop: float = 0.6
+    """microwave door angle (rad, opening) where the pull stops (it counts beyond about 0.45)"""
+    microwave_grasp_back: float = 0.012
+    """how far (m) in front of the microwave handle's axis the hand grasps"""
+    microwave_yaw_follow: float = 0.6
+    """fraction of the microwave door's rotation the hand follows"""
+    hinge_stop: float = 1.3
+    """hinge door angle (rad) where the pull stops (it counts beyond about 1.15)"""
+    hinge_yaw_follow: float = 0.5
+    """fraction of the hinge door's rotation the hand follows"""
 
     @staticmethod
     def deterministic() -> ExpertConfig:
@@ -198,6 +216,8 @@ class KitchenExpert:
         # the null-space rest posture: the reset posture, moved inside the joint limits' bands
         band = 3.0 * self.config.limit_margin
         self._q_rest = np.clip(self._q_home, self._qlo + band, self._qhi - band)
+        self._rest = self._q_rest  # the null-space target now (a subtask's planned posture while it runs)
+        self._scratch = mujoco.MjData(m)  # for inverse kinematics without touching the live state
         # the reset posture's hand orientation: pointing +y (site z), fingers opening along x (site y)
         self._rot_home = np.column_stack([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
@@ -274,7 +294,7 @@ class KitchenExpert:
         mujoco.mj_jacSite(self.model, d, self._jacp, self._jacr, self._ee)
         jac = np.vstack([self._jacp[:, :N_ARM], self._jacr[:, :N_ARM]])
         q = d.qpos[:N_ARM]
-        null_target = cfg.null_gain * (self._q_rest - q)
+        null_target = cfg.null_gain * (self._rest - q)
         # push away from joint limits inside a wider band
         band = 3.0 * cfg.limit_margin
         null_target += 2.0 * np.clip(self._qlo + band - q, 0.0, None) - 2.0 * np.clip(q - (self._qhi - band), 0.0, None)
@@ -305,6 +325,40 @@ class KitchenExpert:
             dq *= cfg.max_joint_speed / top
         return dq
 
+    def solve_ik(
+        self, pos: np.ndarray, rot: np.ndarray, rest: Optional[np.ndarray] = None, iters: int = 150
+    ) -> tuple[np.ndarray, float]:
+        """Arm joints that put the ``end_effector`` site at ``pos``/``rot`` (on a scratch copy).
+
+        Damped least squares from the current posture with a null-space pull to ``rest`` (default:
+        the reset posture), kept inside the joint limits' soft bands. Returns ``(q, position error)``.
+        """
+        m, s = self.model, self._scratch
+        s.qpos[:] = self.data.qpos
+        rest = self._q_rest if rest is None else rest
+        lo = self._qlo + 2.0 * self.config.limit_margin
+        hi = self._qhi - 2.0 * self.config.limit_margin
+        q = np.clip(self.data.qpos[:N_ARM].copy(), lo, hi)
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        err = np.inf
+        for _ in range(iters):
+            s.qpos[:N_ARM] = q
+            mujoco.mj_kinematics(m, s)
+            mujoco.mj_comPos(m, s)
+            ep = pos - s.site_xpos[self._ee]
+            er = rotation_error(rot, s.site_xmat[self._ee].reshape(3, 3))
+            err = float(np.linalg.norm(ep))
+            if err < 1e-3 and np.linalg.norm(er) < 1e-2:
+                break
+            mujoco.mj_jacSite(m, s, jacp, jacr, self._ee)
+            jac = np.vstack([jacp[:, :N_ARM], jacr[:, :N_ARM]])
+            twist = np.concatenate([_clip_norm(ep, 0.1), _clip_norm(er, 0.3)])
+            jjt = jac @ jac.T + 0.05**2 * np.eye(6)
+            pinv = jac.T @ np.linalg.solve(jjt, np.eye(6))
+            dq = pinv @ twist + 0.3 * (np.eye(N_ARM) - pinv @ jac) @ (rest - q)
+            q = np.clip(q + dq, lo, hi)
+        return q, err
+
     # ------------------------------------------------------------------ script building blocks
     def _jitter(self, scale: float = 1.0) -> np.ndarray:
         std = self.config.waypoint_std * scale
@@ -325,16 +379,24 @@ class KitchenExpert:
         max_steps: int = 60,
         speed: float = 1.0,
         until: Optional[Callable[[], bool]] = None,
+        stall_tol: float = 0.0,
     ) -> Script:
-        """Drive the hand to ``pos``/``rot``; returns whether it got there (or ``until`` held)."""
+        """Drive the hand to ``pos``/``rot``; returns whether it got there (or ``until`` held).
+
+        With ``stall_tol`` > 0 the move also ends once the hand is within ``stall_tol`` of ``pos``
+        and has stopped (under 3 mm in the last two steps), e.g. pressed against what it grasps.
+        """
         rot = self._rot_home if rot is None else rot
+        trail: list[np.ndarray] = []
         for _ in range(max_steps):
             if until is not None and until():
                 return True
-            if (
-                np.linalg.norm(pos - self.data.site_xpos[self._ee]) < tol
-                and np.linalg.norm(rotation_error(rot, self.data.site_xmat[self._ee].reshape(3, 3))) < rot_tol
-            ):
+            p = self.data.site_xpos[self._ee].copy()
+            dist = float(np.linalg.norm(pos - p))
+            if dist < tol and np.linalg.norm(rotation_error(rot, self.data.site_xmat[self._ee].reshape(3, 3))) < rot_tol:
+                return True
+            trail.append(p)
+            if stall_tol > 0 and dist < stall_tol and len(trail) > 2 and np.linalg.norm(p - trail[-3]) < 0.003:
                 return True
             yield _Command(grip=grip, pos=pos, rot=rot, speed=speed)
         return until() if until is not None else False
@@ -451,26 +513,32 @@ class KitchenExpert:
         return done()
 
     def _burner(self, site_name: str, name: str) -> Script:
-        """Grasp a knob's bar and roll it about world +y until the burner is on."""
+        """Grasp a knob's bar and roll it about world +y until the burner is on.
+
+        The hand is yawed ``burner_yaw`` about world z: pointing straight at the knob (+y) needs
+        joint 6 beyond its limit for the bottom and right knobs.
+        """
         knob_adr = {"bottom burner": 11, "top burner": 15}[name]
         done = self._is_done(name)
         site = self._site(site_name)
+        rot0 = rot_z(self.config.burner_yaw) @ self._rot_home
+        point = rot0[:, 2]
         grasp = site + np.array([0.0, -0.03, 0.0]) + self._jitter(0.5) * np.array([0.5, 0.5, 1.0])
         for _attempt in range(3):
-            yield from self._move(grasp + np.array([0.0, -0.12, 0.0]), None, OPEN, tol=0.015, max_steps=60)
-            yield from self._move(grasp, None, OPEN, tol=0.008, max_steps=30)
-            yield from self._hold(CLOSE, self._hold_steps(6), pos=grasp, rot=self._rot_home)
+            yield from self._move(grasp - 0.1 * point, rot0, OPEN, tol=0.02, max_steps=60)
+            yield from self._move(grasp, rot0, OPEN, tol=0.008, max_steps=30, stall_tol=0.03)
+            yield from self._hold(CLOSE, self._hold_steps(3), pos=grasp, rot=rot0)
             for _ in range(40):
-                if self._qpos(knob_adr) < -0.8:
+                if self._qpos(knob_adr) < self.config.burner_stop:
                     break
-                angle = -self._qpos(knob_adr) + 0.3
-                yield _Command(grip=CLOSE, pos=grasp, rot=rot_y(angle) @ self._rot_home, speed=0.8)
+                angle = -self._qpos(knob_adr) + 0.4
+                yield _Command(grip=CLOSE, pos=grasp, rot=rot_y(angle) @ rot0, speed=1.0)
             if done():
                 break
-            yield from self._hold(OPEN, 4)
+            yield from self._hold(OPEN, 3)
             yield from self._retreat(0.1)
-        yield from self._hold(OPEN, 4)
-        yield from self._retreat(0.12)
+        yield from self._hold(OPEN, 2)
+        yield from self._move(self.ee_pos() - 0.1 * point, self.ee_rot(), OPEN, tol=0.03, rot_tol=0.3, max_steps=20)
         return done()
 
     def _door_pull(
@@ -484,6 +552,8 @@ class KitchenExpert:
         name: str,
         yaw_follow: float = 1.0,
         hand_yaw: Optional[float] = None,
+        lead: float = 0.12,
+        pull_speed: float = 0.8,
     ) -> Script:
         """Grasp a door's vertical handle and pull it along the door's arc (regrasp on slip)."""
         done = self._is_done(name)
@@ -500,8 +570,8 @@ class KitchenExpert:
             rot = rot_z(door_yaw if hand_yaw is None else hand_yaw) @ self._rot_home
             grasp = handle - grasp_back * point + self._jitter(0.5) * np.array([1.0, 1.0, 1.0])
             yield from self._move(grasp - 0.12 * point, rot, OPEN, tol=0.03, max_steps=70)
-            yield from self._move(grasp, rot, OPEN, tol=0.008, max_steps=30)
-            yield from self._hold(CLOSE, self._hold_steps(6), pos=grasp, rot=rot)
+            yield from self._move(grasp, rot, OPEN, tol=0.012, max_steps=30, stall_tol=0.025)
+            yield from self._hold(CLOSE, self._hold_steps(3), pos=grasp, rot=rot)
             offset0 = grasp - hinge
             angle0 = self._qpos(adr)
             for _ in range(120):
@@ -512,16 +582,16 @@ class KitchenExpert:
                 handle_now = self._site(handle_site)
                 if np.linalg.norm((handle_now - self.ee_pos())[:2]) > 0.07:
                     break
-                target_angle = angle + direction * 0.12
+                target_angle = angle + direction * lead
                 r = rot_z(target_angle - angle0)
                 target = hinge + r @ offset0
                 target[2] = grasp[2]
-                yield _Command(grip=CLOSE, pos=target, rot=rot_z(yaw_follow * (target_angle - angle0)) @ rot, speed=0.8)
+                yield _Command(grip=CLOSE, pos=target, rot=rot_z(yaw_follow * (target_angle - angle0)) @ rot, speed=pull_speed)
             if direction * self._qpos(adr) >= stop_angle:
                 break
-            yield from self._hold(OPEN, 4)
+            yield from self._hold(OPEN, 3)
             yield from self._retreat(0.08)
-        yield from self._hold(OPEN, 4)
+        yield from self._hold(OPEN, 2)
         rot_now = self.ee_rot()
         yield from self._move(self.ee_pos() - 0.1 * rot_now[:, 2], rot_now, OPEN, tol=0.03, rot_tol=0.3, max_steps=25)
         return done()
@@ -530,7 +600,17 @@ class KitchenExpert:
         """Grasp the microwave handle and pull the door open along its arc."""
         return (
             yield from self._door_pull(
-                "microhandle_site", "microdoorroot", 22, -1.0, 0.6, 0.012, "microwave", yaw_follow=0.6, hand_yaw=0.0
+                "microhandle_site",
+                "microdoorroot",
+                22,
+                -1.0,
+                self.config.microwave_stop,
+                self.config.microwave_grasp_back,
+                "microwave",
+                yaw_follow=self.config.microwave_yaw_follow,
+                hand_yaw=0.0,
+                lead=self.config.door_lead,
+                pull_speed=self.config.door_pull_speed,
             )
         )
 
@@ -538,7 +618,16 @@ class KitchenExpert:
         """Grasp the right hinge door's handle and pull it open along its arc."""
         return (
             yield from self._door_pull(
-                "hinge_site2", "hingerightdoor", 21, 1.0, 1.3, 0.015, "hinge cabinet", yaw_follow=0.5
+                "hinge_site2",
+                "hingerightdoor",
+                21,
+                1.0,
+                self.config.hinge_stop,
+                0.015,
+                "hinge cabinet",
+                yaw_follow=self.config.hinge_yaw_follow,
+                lead=self.config.door_lead,
+                pull_speed=self.config.door_pull_speed,
             )
         )
 
