@@ -120,17 +120,26 @@ class ExpertConfig:
     """yaw (rad, about world z) of the hand on a burner knob"""
     burner_stop: float = -0.8
     """knob angle (rad) where the roll stops (the burner counts below about -0.59)"""
+    slide_stop: float = 0.15
+    """slide cabinet opening (m) where the push stops (it counts beyond about 0.07)"""
+    home_after: tuple[str, ...] = ("hinge cabinet", "microwave", "slide cabinet")
+    """subtasks after which the arm transits (joint space) towards the reset posture before the next
+    one; after the others the hand goes straight from its retreat to the next approach"""
+    home_steps: int = 40
+    """most steps of that transit"""
+    home_tol: float = 0.2
+    """the transit ends once every arm joint is within this (rad) of the reset posture"""
     door_lead: float = 0.25
     """how far (rad of door angle) the hand's target runs ahead of the door while pulling"""
     door_pull_speed: float = 0.8
     """speed factor of the door pulls"""
-    microwave_stop: float = 0.6
+    microwave_stop: float = 0.52
     """microwave door angle (rad, opening) where the pull stops (it counts beyond about 0.45)"""
     microwave_grasp_back: float = 0.012
     """how far (m) in front of the microwave handle's axis the hand grasps"""
     microwave_yaw_follow: float = 0.6
     """fraction of the microwave door's rotation the hand follows"""
-    hinge_stop: float = 1.3
+    hinge_stop: float = 1.22
     """hinge door angle (rad) where the pull stops (it counts beyond about 1.15)"""
     hinge_yaw_follow: float = 0.5
     """fraction of the hinge door's rotation the hand follows"""
@@ -411,11 +420,13 @@ class KitchenExpert:
             yield _Command(grip=grip, pos=pos, rot=rot)
         return True
 
-    def _home(self, grip: float = OPEN, max_steps: int = 60, q_target: Optional[np.ndarray] = None) -> Script:
-        """Joint-space transit to the reset posture (or ``q_target``)."""
+    def _home(
+        self, grip: float = OPEN, max_steps: int = 60, q_target: Optional[np.ndarray] = None, tol: float = 0.06
+    ) -> Script:
+        """Joint-space transit to the reset posture (or ``q_target``), until every joint is within ``tol``."""
         target = self._q_home if q_target is None else q_target
         for _ in range(max_steps):
-            if np.max(np.abs(target - self.data.qpos[:N_ARM])) < 0.06:
+            if np.max(np.abs(target - self.data.qpos[:N_ARM])) < tol:
                 return True
             yield _Command(grip=grip, qpos=target)
         return False
@@ -447,8 +458,8 @@ class KitchenExpert:
         }
         for k, name in enumerate(self.subtasks):
             self.subtask_index = k
-            if k > 0:
-                yield from self._home(OPEN)
+            if k > 0 and self.subtasks[k - 1] in cfg.home_after:
+                yield from self._home(OPEN, max_steps=cfg.home_steps, tol=cfg.home_tol)
             start = self.steps
             for cmd in scripts[name]():
                 yield cmd
@@ -469,21 +480,21 @@ class KitchenExpert:
         done = self._is_done("light switch")
         base = site + np.array([0.07, -0.035, 0.0]) + self._jitter() * np.array([1.0, 0.5, 1.0])
         yield from self._move(base + np.array([0.0, -0.12, 0.0]), None, CLOSE, tol=0.02, max_steps=50)
-        yield from self._move(base, None, CLOSE, tol=0.01, max_steps=30)
+        yield from self._move(base, None, CLOSE, tol=0.012, max_steps=30, stall_tol=0.04)
         for _ in range(3):
             yield from self._move(
-                base + np.array([-0.17, 0.0, 0.0]),
+                base + np.array([-0.2, 0.0, 0.0]),
                 None,
                 CLOSE,
                 tol=0.01,
                 max_steps=40,
-                speed=0.7,
-                until=lambda: subtask_distance(self.data.qpos, "light switch") < 0.2,
+                speed=0.8,
+                until=lambda: subtask_distance(self.data.qpos, "light switch") < 0.22,
             )
             if done():
                 break
             yield from self._move(base + np.array([0.0, -0.06, 0.0]), None, CLOSE, tol=0.02, max_steps=20)
-            yield from self._move(base, None, CLOSE, tol=0.01, max_steps=20)
+            yield from self._move(base, None, CLOSE, tol=0.012, max_steps=20, stall_tol=0.04)
         yield from self._retreat(0.1, grip=CLOSE)
         return done()
 
@@ -493,7 +504,7 @@ class KitchenExpert:
         done = self._is_done("slide cabinet")
         base = site + np.array([-0.07, -0.02, 0.0]) + self._jitter() * np.array([0.5, 0.5, 2.0])
         yield from self._move(base + np.array([0.0, -0.12, 0.0]), None, CLOSE, tol=0.02, max_steps=60)
-        yield from self._move(base, None, CLOSE, tol=0.01, max_steps=30)
+        yield from self._move(base, None, CLOSE, tol=0.012, max_steps=30, stall_tol=0.04)
         for _ in range(3):
             yield from self._move(
                 base + np.array([0.4, 0.0, 0.0]),
@@ -501,14 +512,14 @@ class KitchenExpert:
                 CLOSE,
                 tol=0.01,
                 max_steps=50,
-                speed=0.8,
-                until=lambda: self._qpos(19) > 0.25,
+                speed=1.0,
+                until=lambda: self._qpos(19) > self.config.slide_stop,
             )
             if done():
                 break
             p = self._site("slide_site") + np.array([-0.07, -0.02, 0.0])
             yield from self._move(p + np.array([0.0, -0.08, 0.0]), None, CLOSE, tol=0.02, max_steps=20)
-            yield from self._move(p, None, CLOSE, tol=0.01, max_steps=20)
+            yield from self._move(p, None, CLOSE, tol=0.012, max_steps=20, stall_tol=0.04)
         yield from self._retreat(0.12, grip=CLOSE)
         return done()
 
@@ -529,7 +540,7 @@ class KitchenExpert:
             yield from self._move(grasp, rot0, OPEN, tol=0.008, max_steps=30, stall_tol=0.03)
             yield from self._hold(CLOSE, self._hold_steps(3), pos=grasp, rot=rot0)
             for _ in range(40):
-                if self._qpos(knob_adr) < self.config.burner_stop:
+                if self._qpos(knob_adr) < self.config.burner_stop or subtask_distance(self.data.qpos, name) < 0.22:
                     break
                 angle = -self._qpos(knob_adr) + 0.4
                 yield _Command(grip=CLOSE, pos=grasp, rot=rot_y(angle) @ rot0, speed=1.0)
@@ -576,7 +587,7 @@ class KitchenExpert:
             angle0 = self._qpos(adr)
             for _ in range(120):
                 angle = self._qpos(adr)
-                if direction * angle >= stop_angle:
+                if direction * angle >= stop_angle or subtask_distance(self.data.qpos, name) < 0.25:
                     break
                 # the hand must stay on the handle; if it slipped off, regrasp
                 handle_now = self._site(handle_site)
@@ -587,7 +598,7 @@ class KitchenExpert:
                 target = hinge + r @ offset0
                 target[2] = grasp[2]
                 yield _Command(grip=CLOSE, pos=target, rot=rot_z(yaw_follow * (target_angle - angle0)) @ rot, speed=pull_speed)
-            if direction * self._qpos(adr) >= stop_angle:
+            if direction * self._qpos(adr) >= stop_angle or done():
                 break
             yield from self._hold(OPEN, 3)
             yield from self._retreat(0.08)
