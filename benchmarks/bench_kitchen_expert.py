@@ -4,7 +4,10 @@ Runs :class:`dcmrl_envs.kitchen.expert.KitchenExpert` on :class:`~dcmrl_envs.kit
 (custom one-subtask and four-subtask tasks, no time limit other than ``--max-steps``) with Gaussian action noise, counts a subtask as solved when
 FrankaKitchen's own check (``||qpos[idx] - goal|| < 0.3`` on the true state) holds at some step, and
 prints a table. Chained episodes draw a random ordering of 4 of the 7 subtasks per seed and count
-them in order (ordered credit, as the env gives it).
+them in order (ordered credit, as the env gives it). The tasks end after 280 steps (SiMPL's limit),
+so the chained figure that matters is the share of episodes crediting all four within 280 steps;
+each subtask's chained steps are counted from the previous credit (or the reset) to its own credit,
+so they include the move from the previous subtask.
 
     python benchmarks/bench_kitchen_expert.py --seeds 10 --chains 50 --noise 0.1 --out runs/bench
 """
@@ -22,6 +25,9 @@ import numpy as np
 from dcmrl_envs.kitchen.env import DCMRLKitchenEnv
 from dcmrl_envs.kitchen.expert import ExpertConfig, KitchenExpert
 from dcmrl_envs.tasks import KITCHEN_SUBTASKS
+
+TASK_LIMIT = 280
+"""the kitchen tasks' time limit (steps)"""
 
 
 def run_episode(
@@ -85,12 +91,34 @@ def main(argv: list[str] | None = None) -> int:
         chains = [run_episode(env, k, 1000 + k, args.noise, args.max_steps, config) for k in range(len(orders))]
         env.close()
     n_all = sum(c["credited"] == 4 for c in chains)
+    n_within = sum(c["credited"] == 4 and c["steps"] <= TASK_LIMIT for c in chains)
     done = sum(c["credited"] for c in chains)
     mean_len = float(np.mean([c["steps"] for c in chains])) if chains else float("nan")
+    # steps per subtask in the chains: from the previous credit (or the reset) to this one's credit
+    chained_steps: dict[str, list[int]] = {name: [] for name in KITCHEN_SUBTASKS}
+    for c in chains:
+        previous = 0
+        for name in c["subtasks"][: c["credited"]]:
+            step = c["first_credit_step"][name]
+            chained_steps[name].append(step - previous)
+            previous = step
+    for name in KITCHEN_SUBTASKS:
+        v = chained_steps[name]
+        single[name]["chained_mean_steps"] = float(np.mean(v)) if v else None
+        single[name]["chained_count"] = len(v)
     if chains:
+        print(f"\n{'subtask':<15} {'solved':>8} {'mean steps':>11} {'in the chains':>14}")
+        for name in KITCHEN_SUBTASKS:
+            r, v = single[name], chained_steps[name]
+            alone = f"{r['mean_steps']:.0f}" if r["mean_steps"] is not None else "-"
+            chained = f"{np.mean(v):.0f} ({len(v)})" if v else "-"
+            print(f"{name:<15} {r['solved']:>4}/{r['seeds']:<3} {alone:>11} {chained:>14}")
+        all_steps = [s for v in chained_steps.values() for s in v]
         print(
-            f"\nchained (4 of 7, random order, noise {args.noise}): all four {n_all}/{len(chains)} "
-            f"({n_all / len(chains):.0%}), subtasks {done}/{4 * len(chains)}, mean length {mean_len:.0f} steps"
+            f"\nchained (4 of 7, random order, noise {args.noise}): all four within {TASK_LIMIT} steps "
+            f"{n_within}/{len(chains)} ({n_within / len(chains):.0%}); all four at all {n_all}/{len(chains)}, "
+            f"subtasks {done}/{4 * len(chains)}, mean length {mean_len:.0f} steps, "
+            f"mean {np.mean(all_steps):.0f} steps per credited subtask"
         )
     failures: dict[str, int] = {}
     for c in chains:
@@ -112,6 +140,12 @@ def main(argv: list[str] | None = None) -> int:
             "episodes": len(chains),
             "all_four": n_all,
             "fraction_all_four": n_all / len(chains) if chains else None,
+            "task_limit": TASK_LIMIT,
+            "all_four_within_limit": n_within,
+            "fraction_all_four_within_limit": n_within / len(chains) if chains else None,
+            "mean_steps_per_subtask": (
+                float(np.mean([s for v in chained_steps.values() for s in v])) if done else None
+            ),
             "subtasks_done": done,
             "mean_length": mean_len,
             "stopped_at": failures,

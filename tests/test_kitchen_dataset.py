@@ -15,6 +15,7 @@ from dcmrl_envs.datasets.kitchen import (
     dataset_orderings,
     generate_kitchen_dataset,
     generate_kitchen_episodes,
+    kitchen_dataset_stats,
 )
 from dcmrl_envs.kitchen.families import family_tasks
 from dcmrl_envs.tasks import KITCHEN_SUBTASKS
@@ -54,10 +55,15 @@ def test_tiny_dataset_loads_back_and_records_orderings(datasets):
         assert ordering not in TARGET and [KITCHEN_SUBTASKS[i] for i in m["ordering_ids"]] == list(ordering)
         completed = json.loads(m["completed"])
         assert tuple(completed) == ordering[: len(completed)]
-    # 40 steps are too few for four subtasks: the check reports the low success rate, and nothing else
+    # 40 steps are too few for four subtasks: the check reports the low success rates, and nothing else
     problems = check_kitchen_dataset(ds)
-    assert problems == ["all-four success rate 0.00 is below 0.8"]
+    assert problems == [
+        "all-four success rate 0.00 is below 0.8",
+        "all four within 280 steps in 0.00 of the episodes, below 0.8",
+    ]
     assert check_kitchen_dataset(ds, min_success_rate=0.0) == []
+    stats = kitchen_dataset_stats(ds)
+    assert stats["episodes"] == 2 and stats["all_four_within_limit"] == 0 and stats["task_limit"] == 280
 
 
 def test_same_seed_gives_identical_arrays_for_1_and_2_workers():
@@ -73,8 +79,10 @@ def test_same_seed_gives_identical_arrays_for_1_and_2_workers():
 
 @pytest.mark.slow
 def test_full_episodes_complete_their_four_subtasks():
-    episodes, summary = generate_kitchen_episodes(KitchenDatasetConfig(episodes=3, seed=0), progress=False)
-    assert summary.success_rate >= 2 / 3
+    cfg = KitchenDatasetConfig(episodes=3, seed=0)
+    assert cfg.max_episode_steps == 300  # the tasks' 280 steps plus a margin
+    episodes, summary = generate_kitchen_episodes(cfg, progress=False)
+    assert summary.success_rate >= 1 / 3
     for ep in episodes:
         if ep.metadata["all_done"]:
             assert ep.terminations[-1] and ep.metadata["n_completed"] == 4
@@ -89,6 +97,7 @@ def test_check_catches_a_target_ordering_and_a_wild_action(datasets, capsys):
         f["episode_1/actions"][3] = np.full(9, 2.0, dtype=np.float32)
     assert main(["check", "dcmrl/k-v0", "--min-success-rate", "0"]) == 1
     out = capsys.readouterr().out
+    assert "all four subtasks within 280 steps: 0/2 (0%)" in out
     assert "episode 0: ordering" in out and "is a target ordering" in out
     assert "episode 1: actions out of [-1, 1]" in out
 

@@ -40,7 +40,7 @@ def solve(env: DCMRLKitchenEnv, name: str, seed: int, noise: float, max_steps: i
 def test_expert_solves_a_subtask_with_noise(env, name):
     solved, steps = solve(env, name, seed=0, noise=0.1)
     assert solved, f"{name} not solved"
-    assert steps < 200
+    assert steps <= 70, f"{name} took {steps} steps"  # human pace: about 70 steps a subtask
 
 
 def test_rotation_helpers():

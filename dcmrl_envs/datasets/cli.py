@@ -48,8 +48,9 @@ def _plot_maze(dataset: Any, args: argparse.Namespace) -> Path:
 
 
 def _check_kitchen(dataset: Any, args: argparse.Namespace) -> list[str]:
-    from dcmrl_envs.datasets.kitchen import check_kitchen_dataset
+    from dcmrl_envs.datasets.kitchen import check_kitchen_dataset, format_kitchen_stats, kitchen_dataset_stats
 
+    print(f"{args.dataset_id}: {format_kitchen_stats(kitchen_dataset_stats(dataset))}")
     return check_kitchen_dataset(dataset, min_success_rate=args.min_success_rate)
 
 
@@ -183,14 +184,20 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
         description=(
             "Run the scripted Franka-kitchen expert through random orderings of 4 of the 7 subtasks (never a "
             "target ordering), with action noise and randomised start pose and waypoints, and write the "
-            "episodes as a Minari dataset under MINARI_DATASETS_PATH. About 500 steps per episode at ~500 "
-            "env steps/s per core: the default 600 episodes take about 10 minutes per worker."
+            "episodes as a Minari dataset under MINARI_DATASETS_PATH. Episodes end when all four are done or "
+            "after --max-episode-steps (default 300: the tasks' 280 steps plus a margin), at ~500 env steps/s "
+            "per core."
         ),
     )
     p.add_argument("--episodes", type=positive_int, default=600, help="number of episodes (default: 600)")
     _add_generator_options(p, KITCHEN_ID)
     p.add_argument("--action-noise", type=float_in(0.0, 1.0), default=0.1, help="std of the Gaussian action noise (default: 0.1)")
-    p.add_argument("--max-episode-steps", type=positive_int, default=900, help="time limit per episode (default: 900)")
+    p.add_argument(
+        "--max-episode-steps",
+        type=positive_int,
+        default=300,
+        help="time limit per episode (default: 300, the kitchen tasks' 280 steps plus a margin)",
+    )
     p.add_argument("--no-randomize", action="store_true", help="switch off the expert's start-pose/waypoint/speed randomisation")
     p.set_defaults(func=cmd_kitchen)
 

@@ -35,6 +35,7 @@ from dcmrl_envs.tasks import KITCHEN_SUBTASKS
 DEFAULT_DATASET_ID = "dcmrl/kitchen-scripted-v0"
 GENERATOR_NAME = "dcmrl-kitchen-scripted"
 OBS_DIM, ACTION_DIM = 59, 9
+TASK_LIMIT = 280  #: the kitchen tasks' time limit (steps); the data should finish four subtasks within it
 
 DESCRIPTION = (
     "Task-agnostic Franka-kitchen trajectories (Gymnasium-Robotics FrankaKitchen-v1 physics) from a "
@@ -54,7 +55,7 @@ class KitchenDatasetConfig:
     episodes: int = 600  #: number of episodes (the size of the human dataset the paper used)
     seed: int = 0  #: episode i draws from np.random.default_rng([seed, i])
     action_noise: float = 0.1  #: std of the Gaussian noise on the expert's action
-    max_episode_steps: int = 900  #: time limit of an episode (chains take ~500 steps)
+    max_episode_steps: int = 300  #: time limit of an episode (the tasks' 280 steps plus a small margin)
     randomize: bool = True  #: the expert's start-pose / waypoint / speed randomisation
     env_id: str = "DCMRLKitchen-train-v0"  #: the env recorded in the dataset (recover_environment)
     eval_env_id: str = "DCMRLKitchen-target-v0"  #: the evaluation env recorded in the dataset
@@ -182,19 +183,49 @@ def generate_kitchen_dataset(
 
 
 # ---------------------------------------------------------------------------------------------- checks
+def kitchen_dataset_stats(dataset: Any) -> dict[str, Any]:
+    """Episode counts of a kitchen dataset: all four credited, and all four within :data:`TASK_LIMIT` steps."""
+    ep_meta = list(dataset.storage.get_episode_metadata(dataset.episode_indices))
+    n = len(ep_meta)
+    lengths = [len(ep) for ep in dataset.iterate_episodes()]
+    all_four = [int(m["n_completed"]) == 4 for m in ep_meta]
+    within = [a and t <= TASK_LIMIT for a, t in zip(all_four, lengths)]
+    return {
+        "episodes": n,
+        "all_four": int(sum(all_four)),
+        "all_four_within_limit": int(sum(within)),
+        "task_limit": TASK_LIMIT,
+        "fraction_all_four": float(np.mean(all_four)) if n else 0.0,
+        "fraction_within_limit": float(np.mean(within)) if n else 0.0,
+        "mean_length": float(np.mean(lengths)) if n else 0.0,
+    }
+
+
+def format_kitchen_stats(stats: dict[str, Any]) -> str:
+    """One line for ``dcmrl-datasets check``."""
+    return (
+        f"all four subtasks within {stats['task_limit']} steps: {stats['all_four_within_limit']}/{stats['episodes']} "
+        f"({stats['fraction_within_limit']:.0%}); all four at all: {stats['all_four']}/{stats['episodes']} "
+        f"({stats['fraction_all_four']:.0%}); mean length {stats['mean_length']:.0f} steps"
+    )
+
+
 def check_kitchen_dataset(dataset: Any, min_success_rate: float = 0.8, max_joint_step: float = 0.5) -> list[str]:
     """Problems found in a kitchen dataset (an empty list means it passed).
 
     Checks: shapes and dtypes; finite values; actions within [-1, 1]; no robot joint jumping more than
     ``max_joint_step`` rad in one step (commands are at most 0.16 rad/step); zero rewards; each
     ordering is 4 distinct known subtasks and not a target ordering; the completed subtasks are a
-    prefix of the ordering and terminations agree with them; the all-four success rate.
+    prefix of the ordering and terminations agree with them; the share of episodes that complete all
+    four, and the share that complete all four within the tasks' 280 steps (:data:`TASK_LIMIT`), both
+    at least ``min_success_rate``.
     """
     from dcmrl_envs.kitchen.families import family_tasks
 
     target = {t.subtasks for t in family_tasks("target")}
     problems: list[str] = []
     done = []
+    within = []
     ep_meta = list(dataset.storage.get_episode_metadata(dataset.episode_indices))
     for episode, m in zip(dataset.iterate_episodes(), ep_meta):
         name = f"episode {episode.id}"
@@ -222,8 +253,13 @@ def check_kitchen_dataset(dataset: Any, min_success_rate: float = 0.8, max_joint
         if bool(episode.terminations[-1]) != (len(completed) == 4):
             problems.append(f"{name}: terminates={bool(episode.terminations[-1])} but completed {len(completed)} of 4")
         done.append(len(completed) == 4)
+        within.append(len(completed) == 4 and t <= TASK_LIMIT)
     if done and np.mean(done) < min_success_rate:
         problems.append(f"all-four success rate {np.mean(done):.2f} is below {min_success_rate}")
+    if within and np.mean(within) < min_success_rate:
+        problems.append(
+            f"all four within {TASK_LIMIT} steps in {np.mean(within):.2f} of the episodes, below {min_success_rate}"
+        )
     return problems
 
 

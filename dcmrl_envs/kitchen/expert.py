@@ -122,7 +122,7 @@ class ExpertConfig:
     """knob angle (rad) where the roll stops (the burner counts below about -0.59)"""
     slide_stop: float = 0.15
     """slide cabinet opening (m) where the push stops (it counts beyond about 0.07)"""
-    home_after: tuple[str, ...] = ("hinge cabinet", "microwave", "slide cabinet")
+    home_after: tuple[str, ...] = ("microwave", "slide cabinet")
     """subtasks after which the arm transits (joint space) towards the reset posture before the next
     one; after the others the hand goes straight from its retreat to the next approach"""
     home_steps: int = 40
@@ -143,6 +143,8 @@ class ExpertConfig:
     """hinge door angle (rad) where the pull stops (it counts beyond about 1.15)"""
     hinge_yaw_follow: float = 0.5
     """fraction of the hinge door's rotation the hand follows"""
+    hinge_exit_drop: float = 0.3
+    """after the hinge cabinet the hand drops this far (m), below the open door, before moving on"""
 
     @staticmethod
     def deterministic() -> ExpertConfig:
@@ -565,6 +567,7 @@ class KitchenExpert:
         hand_yaw: Optional[float] = None,
         lead: float = 0.12,
         pull_speed: float = 0.8,
+        exit_drop: float = 0.0,
     ) -> Script:
         """Grasp a door's vertical handle and pull it along the door's arc (regrasp on slip)."""
         done = self._is_done(name)
@@ -605,6 +608,8 @@ class KitchenExpert:
         yield from self._hold(OPEN, 2)
         rot_now = self.ee_rot()
         yield from self._move(self.ee_pos() - 0.1 * rot_now[:, 2], rot_now, OPEN, tol=0.03, rot_tol=0.3, max_steps=25)
+        if exit_drop > 0:  # below the open door's lower edge before going anywhere else
+            yield from self._move(self.ee_pos() - np.array([0.0, 0.0, exit_drop]), None, OPEN, tol=0.04, rot_tol=0.4, max_steps=25)
         return done()
 
     def _microwave(self) -> Script:
@@ -639,6 +644,7 @@ class KitchenExpert:
                 yaw_follow=self.config.hinge_yaw_follow,
                 lead=self.config.door_lead,
                 pull_speed=self.config.door_pull_speed,
+                exit_drop=self.config.hinge_exit_drop,
             )
         )
 
