@@ -19,8 +19,11 @@ Control, from the bottom up:
   cabinet, burners (grasp the knob bar, roll about world +y), microwave and hinge cabinet (grasp the
   handle, pull along the door's arc, regrasp on slip), kettle (hand rolled 90 degrees around the
   horizontal handle, lift, carry, lower, release, back out).
-* **Chaining**: :class:`KitchenExpert` runs the scripts of a list of subtasks one after the other,
-  with a short retreat and a joint-space transit to the reset posture in between.
+* **Chaining**: :class:`KitchenExpert` runs the scripts of a list of subtasks one after the other.
+  Each script ends with a short retreat; from there the hand goes straight to the next approach,
+  except after the subtasks in ``ExpertConfig.home_after`` (microwave, slide cabinet), which are
+  followed by a short joint-space transit towards the reset posture. Scripts stop once their
+  subtask counts (with a small margin) rather than pushing on to the goal.
 
 Randomisation for dataset diversity (start pose, waypoint offsets, speed, hold times) is drawn from
 the explicit ``rng`` given to the expert; action noise too. Nothing uses a global RNG.
@@ -404,7 +407,10 @@ class KitchenExpert:
                 return True
             p = self.data.site_xpos[self._ee].copy()
             dist = float(np.linalg.norm(pos - p))
-            if dist < tol and np.linalg.norm(rotation_error(rot, self.data.site_xmat[self._ee].reshape(3, 3))) < rot_tol:
+            if (
+                dist < tol
+                and np.linalg.norm(rotation_error(rot, self.data.site_xmat[self._ee].reshape(3, 3))) < rot_tol
+            ):
                 return True
             trail.append(p)
             if stall_tol > 0 and dist < stall_tol and len(trail) > 2 and np.linalg.norm(p - trail[-3]) < 0.003:
@@ -600,7 +606,9 @@ class KitchenExpert:
                 r = rot_z(target_angle - angle0)
                 target = hinge + r @ offset0
                 target[2] = grasp[2]
-                yield _Command(grip=CLOSE, pos=target, rot=rot_z(yaw_follow * (target_angle - angle0)) @ rot, speed=pull_speed)
+                yield _Command(
+                    grip=CLOSE, pos=target, rot=rot_z(yaw_follow * (target_angle - angle0)) @ rot, speed=pull_speed
+                )
             if direction * self._qpos(adr) >= stop_angle or done():
                 break
             yield from self._hold(OPEN, 3)
@@ -609,7 +617,9 @@ class KitchenExpert:
         rot_now = self.ee_rot()
         yield from self._move(self.ee_pos() - 0.1 * rot_now[:, 2], rot_now, OPEN, tol=0.03, rot_tol=0.3, max_steps=25)
         if exit_drop > 0:  # below the open door's lower edge before going anywhere else
-            yield from self._move(self.ee_pos() - np.array([0.0, 0.0, exit_drop]), None, OPEN, tol=0.04, rot_tol=0.4, max_steps=25)
+            yield from self._move(
+                self.ee_pos() - np.array([0.0, 0.0, exit_drop]), None, OPEN, tol=0.04, rot_tol=0.4, max_steps=25
+            )
         return done()
 
     def _microwave(self) -> Script:
