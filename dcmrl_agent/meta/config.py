@@ -58,9 +58,10 @@ class MetaConfig:
     #: transitions the encoder sees in prior mode (4 maze, 2 kitchen) and in posterior mode (8192 / 1024)
     prior_transitions: int = 4
     posterior_transitions: int = 8192
-    #: tasks per update in prior / posterior mode (SiMPL's code: 4 + 26; the paper: 20 in all)
+    #: tasks per update in prior / posterior mode (SiMPL's code: 4 + 26 maze, 3 + 27 kitchen; the
+    #: paper: 20 in all)
     prior_tasks_per_update: int = 4
-    posterior_tasks_per_update: int = 16
+    posterior_tasks_per_update: int = 26
     #: actor-critic transitions per task per update (1024 maze, 256 kitchen)
     batch_per_task: int = 1024
     #: capacity of each task's actor-critic buffer (20000 maze, 3000 kitchen)
@@ -190,6 +191,8 @@ def _meta_paper(domain: str) -> MetaConfig:
         policy_post_target=4.0,
         prior_transitions=2,
         posterior_transitions=1024,
+        prior_tasks_per_update=3,
+        posterior_tasks_per_update=27,
         batch_per_task=256,
         buffer_size=3_000,
         encoder_buffer=3_000,
