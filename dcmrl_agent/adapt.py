@@ -59,6 +59,7 @@ from dcmrl_agent.meta.actor_critic import actor_critic_losses
 from dcmrl_agent.meta.agent import MetaAgent, load_meta_agent
 from dcmrl_agent.meta.buffers import episode_features
 from dcmrl_agent.meta.gqvae import gq_loss
+from dcmrl_agent.pretrained import run_dir_label
 from dcmrl_agent.rl.replay import ReplayBuffer
 
 STAGE = "adapt"
@@ -200,7 +201,7 @@ def adapt(
     n_cond = max(config.condition_episodes, 0)
     envs = [FixedTask(make_env(env_id, config.max_episode_steps), task) for _ in range(max(n_cond, 1))]
     run_record = {
-        "stage": STAGE, "method": record["method"], "meta": os.path.abspath(meta_dir), "env": env_id, "task": task,
+        "stage": STAGE, "method": record["method"], "meta": run_dir_label(meta_dir), "env": env_id, "task": task,
         "seed": seed, "config": to_dict(config),
     }  # fmt: skip
     state: Optional[dict[str, Any]] = None

@@ -114,6 +114,12 @@ def build_parser() -> argparse.ArgumentParser:
         _add_common(q)
     _add_meta_subcommands(sub, bsub)
 
+    pt = sub.add_parser(
+        "pretrained", help="models shipped with the package, usable wherever a run directory is expected (pretrained:NAME)"
+    )
+    ptsub = pt.add_subparsers(dest="pretrained", required=True)
+    ptsub.add_parser("list", help="list the shipped models: name, what they are, the command that made them")
+
     e = sub.add_parser("evaluate", help="evaluate pre-trained skills")
     esub = e.add_subparsers(dest="evaluate", required=True)
     k = esub.add_parser(
@@ -306,6 +312,20 @@ def _evaluate_kitchen_skills(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pretrained_list() -> int:
+    from dcmrl_agent.pretrained import list_pretrained
+
+    models = list_pretrained()
+    if not models:
+        print("no pretrained models in this install")
+        return 0
+    for m in models:
+        last = ", ".join(f"{k} {v}" for k, v in m.get("last_progress", {}).items())
+        print(f"pretrained:{m['name']:<14} {m['description']} ({m.get('bytes', 0) / 1e6:.1f} MB){'; ' + last if last else ''}")
+    print(f"made by: {models[0].get('command', '?')}")
+    return 0
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of the ``dcmrl`` console script; returns the exit status."""
     parser = build_parser()
@@ -331,6 +351,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return _baseline_spirl(args)
         if args.command == "baseline" and args.baseline == "sac":
             return _baseline_sac(args)
+        if args.command == "pretrained":
+            return _pretrained_list()
         if args.command == "evaluate" and args.evaluate == "skills":
             return _evaluate_skills(args)
     except (FileExistsError, CheckpointError, ConfigError, DatasetError, FileNotFoundError, ValueError) as err:

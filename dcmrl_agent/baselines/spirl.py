@@ -22,6 +22,7 @@ from dcmrl_agent.common.checkpoint import (
 from dcmrl_agent.common.config import baseline_preset, to_dict
 from dcmrl_agent.common.envs import domain_of_env
 from dcmrl_agent.common.utils import CSVLog, episode_fields, episode_row, read_csv, resolve_device
+from dcmrl_agent.pretrained import run_dir_label
 from dcmrl_agent.rl.sac import KLSAC, LEARN_STATE_KEYS, Callback, learn
 from dcmrl_agent.skills.model import load_skill_model
 from dcmrl_agent.skills.skill_env import SkillEnv, TorchSkillPolicy
@@ -58,7 +59,7 @@ def run_spirl(
     has_run = refuse_existing_run(out_dir, resume)  # before the skills are loaded
     model, skill_cfg = load_skill_model(skills_dir, dev)
     record = {
-        "stage": STAGE, "env": env_id, "task": task, "skills": os.path.abspath(skills_dir),
+        "stage": STAGE, "env": env_id, "task": task, "skills": run_dir_label(skills_dir),
         "episodes": episodes, "seed": seed, "config": to_dict(config),
     }  # fmt: skip
     start_run(out_dir, record, has_run)

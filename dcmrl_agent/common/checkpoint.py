@@ -108,6 +108,9 @@ def load_config_json(directory: str | os.PathLike[str]) -> dict[str, Any]:
     Raises:
         CheckpointError: the file is missing or is not valid JSON.
     """
+    from dcmrl_agent.pretrained import resolve_run_dir
+
+    directory = resolve_run_dir(directory)
     path = os.path.join(os.fspath(directory), CONFIG_NAME)
     if not os.path.isfile(path):
         raise CheckpointError(f"no {CONFIG_NAME} in {os.fspath(directory)!r}; is it a run directory?")

@@ -26,6 +26,7 @@ from dcmrl_agent.common.utils import resolve_device
 from dcmrl_agent.meta.config import STAGE, MetaConfig
 from dcmrl_agent.meta.encoder import TaskEncoder, feature_dim
 from dcmrl_agent.meta.gqvae import GQVAE
+from dcmrl_agent.pretrained import resolve_run_dir
 
 
 # ------------------------------------------------------------------------------------------- model
@@ -152,6 +153,7 @@ def load_meta_agent(run_dir: str | os.PathLike[str], device: str | torch.device 
     Raises:
         CheckpointError: not a meta-training run, or its checkpoint is missing / truncated / mismatched.
     """
+    run_dir = resolve_run_dir(run_dir)
     from dcmrl_agent.skills.model import load_skill_model
 
     run_dir = os.fspath(run_dir)

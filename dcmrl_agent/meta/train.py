@@ -103,6 +103,7 @@ from dcmrl_agent.meta.buffers import TaskBuffers
 from dcmrl_agent.meta.config import STAGE, MetaConfig, check_feasible
 from dcmrl_agent.meta.contrastive import TwoStageSampler, sample_code_sets
 from dcmrl_agent.meta.losses import UpdateBatch, meta_losses
+from dcmrl_agent.pretrained import run_dir_label
 from dcmrl_agent.skills.model import load_skill_model
 
 
@@ -148,7 +149,7 @@ def run_record(
         "method": config.method,
         "preset": preset,
         "env": env_id,
-        "skills": os.path.abspath(skills_dir),
+        "skills": run_dir_label(skills_dir),
         "seed": seed,
         "task_ids": list(task_ids),
         "config": to_dict(config),

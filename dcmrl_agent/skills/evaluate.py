@@ -32,6 +32,7 @@ import torch
 from dcmrl_agent.common.checkpoint import CheckpointError, atomic_write_bytes, load_config_json
 from dcmrl_agent.common.nets import rsample
 from dcmrl_agent.common.utils import resolve_device
+from dcmrl_agent.pretrained import run_dir_label
 from dcmrl_agent.skills.model import STAGE as SKILL_STAGE
 from dcmrl_agent.skills.model import SkillModel, load_skill_model
 from dcmrl_agent.skills.skill_env import SkillEnv, TorchSkillPolicy
@@ -387,7 +388,7 @@ def evaluate_skills(
         png_path,
     )
     result = {
-        "skills": os.path.abspath(os.fspath(skills_dir)),
+        "skills": run_dir_label(skills_dir),
         "env": env_id,
         "episodes": episodes,
         "steps": steps,

@@ -31,6 +31,7 @@ import torch
 
 from dcmrl_agent.common.checkpoint import atomic_write_bytes
 from dcmrl_agent.common.utils import resolve_device
+from dcmrl_agent.pretrained import run_dir_label
 from dcmrl_agent.skills.evaluate import (
     default_steps,
     episode_seeds,
@@ -210,7 +211,7 @@ def evaluate_kitchen_skills(
         png_path,
     )
     result = {
-        "skills": os.path.abspath(os.fspath(skills_dir)),
+        "skills": run_dir_label(skills_dir),
         "env": env_id,
         "episodes": episodes,
         "steps": steps,

@@ -27,6 +27,7 @@ from dcmrl_agent.common.nets import (
     rsample,
 )
 from dcmrl_agent.common.utils import resolve_device
+from dcmrl_agent.pretrained import resolve_run_dir
 
 STAGE = "pretrain-skills"
 
@@ -117,6 +118,7 @@ def load_skill_model(run_dir: str | os.PathLike[str], device: str | torch.device
     Raises:
         CheckpointError: the directory is not a skill run, or its checkpoint is missing or unreadable.
     """
+    run_dir = resolve_run_dir(run_dir)
     record = load_config_json(run_dir)
     if record.get("stage") != STAGE:
         raise CheckpointError(f"{os.fspath(run_dir)!r} is a {record.get('stage')!r} run, not a {STAGE!r} run")
