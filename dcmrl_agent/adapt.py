@@ -170,6 +170,7 @@ def adapt(
     device: str | torch.device = "auto",
     progress_bar: bool = True,
     resume: bool = False,
+    tensorboard: Optional[str] = None,
 ) -> AdaptResult:
     """Condition on, then fine-tune on, task ``task`` of ``env_id``; write ``episodes.csv`` under ``out_dir``.
 
@@ -221,7 +222,7 @@ def adapt(
         set_numpy_rng_state(rng, state["numpy_rng"])
         set_torch_rng_state(gen, state["torch_rng"])
         episode, env_steps = int(state["episode"]), int(state["env_steps"])
-    log = CSVLog(os.path.join(out_dir, "episodes.csv"), fields, truncate_after=episode - 1, key="episode")
+    log = CSVLog(os.path.join(out_dir, "episodes.csv"), fields, truncate_after=episode - 1, key="episode", tensorboard=tensorboard)
 
     def skill_policy(obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return skills.act(obs, z)
@@ -341,6 +342,7 @@ def adapt(
             checkpoint()
         bar.update(1)
     bar.close()
+    log.close()
     for env in envs:
         env.close()
     if trajectories:

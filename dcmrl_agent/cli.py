@@ -37,6 +37,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda (default auto)")
     p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = torch's default)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--tensorboard", default=None, metavar="DIR", help="also write the progress.csv / episodes.csv scalars as TensorBoard events to DIR")
 
 
 def _meta_args(p: argparse.ArgumentParser, switches: bool) -> None:
@@ -168,7 +169,8 @@ def _pretrain(args: argparse.Namespace) -> int:
     if args.print_config:
         return _print_config(config, None if args.config else args.preset)
     result = pretrain_skills(
-        config, args.dataset, args.out, seed=args.seed, device=args.device, resume=args.resume, progress_bar=not args.no_progress
+        config, args.dataset, args.out, seed=args.seed, device=args.device, resume=args.resume, progress_bar=not args.no_progress,
+        tensorboard=args.tensorboard,
     )
     m = result.last_metrics
     print(
@@ -193,7 +195,7 @@ def _baseline_spirl(args: argparse.Namespace) -> int:
         return _print_config(_baseline_config(args), args.preset)
     r = run_spirl(
         args.env, args.task, args.skills, args.out, episodes=args.episodes, preset=args.preset, seed=args.seed,
-        device=args.device, resume=args.resume, checkpoint_every=args.checkpoint_every,
+        device=args.device, resume=args.resume, checkpoint_every=args.checkpoint_every, tensorboard=args.tensorboard,
     )  # fmt: skip
     print(f"baseline spirl: {r.episodes} episodes, {r.env_steps} env steps, {r.successes} successes; wrote {r.csv_path}")
     return 0
@@ -206,7 +208,7 @@ def _baseline_sac(args: argparse.Namespace) -> int:
         return _print_config(_baseline_config(args), args.preset)
     r = run_sac(
         args.env, args.task, args.out, episodes=args.episodes, preset=args.preset, seed=args.seed,
-        device=args.device, resume=args.resume, checkpoint_every=args.checkpoint_every,
+        device=args.device, resume=args.resume, checkpoint_every=args.checkpoint_every, tensorboard=args.tensorboard,
     )  # fmt: skip
     if r.already_done:
         print(f"baseline sac: {args.out} already finished its {r.episodes} episodes")
@@ -241,7 +243,7 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
         return _print_config(config, args.preset)
     result = meta_train(
         config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,
-        max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset,
+        max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset, tensorboard=args.tensorboard,
     )  # fmt: skip
     row = result.last_row
     print(
@@ -264,7 +266,7 @@ def _adapt(args: argparse.Namespace) -> int:
         return _print_config(config, preset)
     result = adapt(
         config, args.meta, args.env, args.task, args.out, seed=args.seed, device=args.device,
-        progress_bar=not args.no_progress, resume=args.resume,
+        progress_bar=not args.no_progress, resume=args.resume, tensorboard=args.tensorboard,
     )  # fmt: skip
     print(
         f"adapt: task {args.task}, {result.episodes} episodes ({config.condition_episodes} conditioning); success "

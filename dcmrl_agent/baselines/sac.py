@@ -38,6 +38,7 @@ def run_sac(
     device: str = "auto",
     resume: bool = False,
     checkpoint_every: int = 10,
+    tensorboard: Optional[str] = None,
 ) -> BaselineResult:
     """Train SB3's SAC on task ``task`` of ``env_id`` for ``episodes`` episodes (default: the preset's).
 
@@ -62,7 +63,7 @@ def run_sac(
     done_before = int(state["callback"]["done"]) if state is not None else 0
     fields = episode_fields(env_id)
     csv_path = os.path.join(out_dir, "episodes.csv")
-    log = CSVLog(csv_path, fields, truncate_after=done_before - 1, key="episode")
+    log = CSVLog(csv_path, fields, truncate_after=done_before - 1, key="episode", tensorboard=tensorboard)
     if done_before >= episodes:
         return BaselineResult(done_before, 0, 0, csv_path, already_done=True)
     seeded = SeededResets(make_task_env(env_id, task, config.max_episode_steps), seed)
@@ -118,4 +119,5 @@ def run_sac(
     model.save(tmp)  # SB3's own format (for SAC.load), written then renamed
     os.replace(tmp, os.path.join(out_dir, "sb3_sac.zip"))
     model.env.close()
+    log.close()
     return BaselineResult(callback.done, int(model.num_timesteps), callback.successes, csv_path)

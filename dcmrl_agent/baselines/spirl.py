@@ -42,6 +42,7 @@ def run_spirl(
     device: str = "auto",
     resume: bool = False,
     checkpoint_every: int = 10,
+    tensorboard: Optional[str] = None,
 ) -> BaselineResult:
     """Train SPiRL on task ``task`` of ``env_id`` for ``episodes`` episodes (default: the preset's).
 
@@ -69,7 +70,7 @@ def run_spirl(
     agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.spirl, prior=model.prior, device=dev, seed=seed)
     fields = episode_fields(env_id)
     csv_path = os.path.join(out_dir, "episodes.csv")
-    log = CSVLog(csv_path, fields, truncate_after=(int(state["episodes"]) if state else 0) - 1, key="episode")
+    log = CSVLog(csv_path, fields, truncate_after=(int(state["episodes"]) if state else 0) - 1, key="episode", tensorboard=tensorboard)
 
     class _Episodes(Callback):
         def on_episode_end(self, agent: KLSAC, record: Any) -> None:
@@ -80,6 +81,7 @@ def run_spirl(
         checkpoint=lambda s: save_checkpoint(ckpt_path, s), checkpoint_every=checkpoint_every,
     )  # fmt: skip
     env.close()
+    log.close()
     rows = read_csv(csv_path)
     successes = sum(r["success"] in ("1", "True", "true") for r in rows)
     return BaselineResult(len(rows), int(rows[-1]["env_steps"]) if rows else 0, successes, csv_path)

@@ -61,7 +61,11 @@ class CSVLog:
         fieldnames: the columns.
         truncate_after: on an existing file, keep only rows whose ``key`` column is <= this value
             (the rows a resumed run has not yet re-done); ``None`` starts a new file.
-        key: the column ``truncate_after`` compares.
+        key: the column ``truncate_after`` compares, and the step of the TensorBoard scalars.
+        tensorboard: also write every numeric column of every row as a TensorBoard scalar (tag =
+            the column name, step = the ``key`` column) to event files in this directory
+            (``torch.utils.tensorboard``; needs the ``tensorboard`` package). A resumed run appends
+            to new event files; TensorBoard shows the latest value of a repeated step.
     """
 
     def __init__(
@@ -70,9 +74,18 @@ class CSVLog:
         fieldnames: Sequence[str],
         truncate_after: float | None = None,
         key: str = "step",
+        tensorboard: str | os.PathLike[str] | None = None,
     ) -> None:
         self.path = os.fspath(path)
         self.fieldnames = list(fieldnames)
+        self.key = key
+        self._tb: Any = None
+        if tensorboard is not None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError as err:  # the tensorboard package is missing
+                raise ValueError(f"--tensorboard needs the tensorboard package (pip install tensorboard): {err}") from err
+            self._tb = SummaryWriter(os.fspath(tensorboard))
         rows: list[dict[str, Any]] = []
         if truncate_after is not None and os.path.isfile(self.path):
             with open(self.path, newline="", encoding="utf-8") as f:
@@ -85,15 +98,31 @@ class CSVLog:
 
     def write(self, row: Mapping[str, Any]) -> None:
         """Append one row (missing columns are left empty) and flush it to disk."""
-        with open(self.path, "a", newline="", encoding="utf-8") as f:
-            csv.DictWriter(f, fieldnames=self.fieldnames, extrasaction="ignore").writerow(dict(row))
+        self.write_many([row])
 
     def write_many(self, rows: Iterable[Mapping[str, Any]]) -> None:
         """Append several rows."""
+        rows = [dict(r) for r in rows]
         with open(self.path, "a", newline="", encoding="utf-8") as f:
             w = csv.DictWriter(f, fieldnames=self.fieldnames, extrasaction="ignore")
             for row in rows:
-                w.writerow(dict(row))
+                w.writerow(row)
+        if self._tb is not None:
+            for row in rows:
+                step = int(float(row.get(self.key, 0) or 0))
+                for name in self.fieldnames:
+                    value = row.get(name)
+                    if name != self.key and isinstance(value, (int, float)) and not isinstance(value, bool):
+                        self._tb.add_scalar(name, float(value), step)
+                    elif isinstance(value, bool):
+                        self._tb.add_scalar(name, float(value), step)
+            self._tb.flush()
+
+    def close(self) -> None:
+        """Close the TensorBoard writer, if any (the CSV file is closed after every write)."""
+        if self._tb is not None:
+            self._tb.close()
+            self._tb = None
 
 
 def read_csv(path: str | os.PathLike[str]) -> list[dict[str, str]]:

@@ -178,6 +178,7 @@ def meta_train(
     max_epochs: Optional[int] = None,
     progress_bar: bool = True,
     preset: Optional[str] = None,
+    tensorboard: Optional[str] = None,
 ) -> MetaTrainResult:
     """Meta-train on the tasks of ``env_id``; write ``config.json``, ``progress.csv``, ``checkpoint.pt`` under ``out_dir``.
 
@@ -194,6 +195,7 @@ def meta_train(
         progress_bar: show a tqdm bar over epochs.
         preset: the preset name ``config`` came from, recorded in ``config.json`` (meta-testing
             uses the same preset by default).
+        tensorboard: also write the logged rows as TensorBoard scalars to this directory.
 
     Raises:
         FileExistsError: ``out_dir`` holds a run and ``resume`` is False.
@@ -248,7 +250,10 @@ def meta_train(
         epoch, env_steps, episodes, updates = (int(state[k]) for k in ("epoch", "env_steps", "episodes", "updates"))
         elapsed, gq_initialised = float(state["elapsed"]), bool(state["gq_initialised"])
         warmed_up = True  # checkpoints are written after epochs, so after the warm-up
-    progress = CSVLog(os.path.join(out_dir, "progress.csv"), progress_fields(config), truncate_after=epoch if epoch else -1, key="epoch")
+    progress = CSVLog(
+        os.path.join(out_dir, "progress.csv"), progress_fields(config), truncate_after=epoch if epoch else -1, key="epoch",
+        tensorboard=tensorboard,
+    )
 
     def checkpoint() -> None:
         save_checkpoint(
@@ -421,6 +426,7 @@ def meta_train(
                 checkpoint()
     finally:
         bar.close()
+        progress.close()
         for env in envs:
             env.close()
     return MetaTrainResult(out_dir=out_dir, epoch=epoch, total_epochs=config.epochs, last_row=last_row)

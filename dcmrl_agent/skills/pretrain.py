@@ -91,6 +91,7 @@ def pretrain_skills(
     resume: bool = False,
     max_steps: Optional[int] = None,
     progress_bar: bool = True,
+    tensorboard: Optional[str] = None,
 ) -> SkillTrainResult:
     """Pre-train skills on ``dataset_id``; write ``config.json``, ``progress.csv``, ``checkpoint.pt`` under ``out_dir``.
 
@@ -152,7 +153,7 @@ def pretrain_skills(
         step, sums, count = int(state["step"]), dict(state["sums"]), int(state["count"])
         elapsed = float(state.get("elapsed", 0.0))
         metrics = dict(state.get("metrics", {}))
-    progress = CSVLog(os.path.join(out_dir, "progress.csv"), PROGRESS_FIELDS, truncate_after=step if step else -1)
+    progress = CSVLog(os.path.join(out_dir, "progress.csv"), PROGRESS_FIELDS, truncate_after=step if step else -1, tensorboard=tensorboard)
 
     def checkpoint() -> None:
         save_checkpoint(
@@ -212,4 +213,5 @@ def pretrain_skills(
                 checkpoint()
     finally:
         bar.close()
+        progress.close()
     return SkillTrainResult(out_dir=out_dir, step=step, total_steps=total_steps, last_metrics=dict(metrics))

@@ -1,6 +1,7 @@
 import json
 
 import pytest
+import torch
 
 from dcmrl_agent.cli import build_parser, main
 from dcmrl_agent.common.utils import read_csv
@@ -133,3 +134,28 @@ def test_episode_fields_and_subtasks():
     assert episode_fields("DCMRLMaze-target-v0") == ("episode", "env_steps", "return", "success")
     assert episode_fields("DCMRLKitchen-target-v0", ("conditioning",))[-2:] == ("subtasks", "conditioning")
     assert subtasks_of({"completed": ("microwave", "kettle")}) == 2 and subtasks_of({}) == 0
+
+
+def test_tensorboard_gets_the_progress_scalars(tmp_path):
+    """--tensorboard DIR writes the same scalars as progress.csv, step = the epoch."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
+    from dcmrl_agent.common.config import skill_preset, to_dict
+    from dcmrl_agent.common.nets import init_params_
+    from dcmrl_agent.skills.model import STAGE, SkillModel
+
+    skills = tmp_path / "skills"
+    skills.mkdir()
+    save_config_json(skills, {"stage": STAGE, "dataset_id": "none", "seed": 0, "config": to_dict(skill_preset("smoke"))})
+    save_checkpoint(skills / CHECKPOINT_NAME, {"model": init_params_(SkillModel(skill_preset("smoke")), torch.Generator().manual_seed(0)).state_dict()})
+    out, tb = tmp_path / "meta", tmp_path / "tb"
+    assert main(["baseline", "simpl", "--env", "DCMRLMaze-train10-v0", "--skills", str(skills), "--preset", "smoke",
+                 "--out", str(out), "--device", "cpu", "--no-progress", "--tensorboard", str(tb)]) == 0  # fmt: skip
+    acc = EventAccumulator(str(tb))
+    acc.Reload()
+    rows = read_csv(out / "progress.csv")
+    critic = acc.Scalars("loss/critic")
+    assert [e.step for e in critic] == [int(r["epoch"]) for r in rows]
+    assert [e.value for e in critic] == pytest.approx([float(r["loss/critic"]) for r in rows], rel=1e-6)
+    assert "train_success" in acc.Tags()["scalars"]
