@@ -34,12 +34,24 @@ class CheckpointError(RuntimeError):
     """A checkpoint or run directory is missing, truncated, incomplete or from another run."""
 
 
+def default_file_mode() -> int:
+    """The mode ``open()`` gives a new file under the current umask (``0o666 & ~umask``, e.g. 0644)."""
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same directory, fsync, ``os.replace``)."""
+    """Write ``data`` to ``path`` atomically (temporary file in the same directory, fsync, ``os.replace``).
+
+    The file gets the umask's default mode (as ``open()`` would give it), not ``mkstemp``'s 0600,
+    so the other users of a shared cluster can read the runs.
+    """
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=directory)
     try:
+        os.fchmod(fd, default_file_mode())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -80,9 +92,13 @@ def load_checkpoint(
         state = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:
         size = os.path.getsize(path)
+        detail = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        if "weights_only" in str(err) or "Weights only" in str(err) or len(detail) > 160:
+            detail = "not a checkpoint written by dcmrl"
         raise CheckpointError(
-            f"checkpoint {path!r} ({size} bytes) cannot be read; it is truncated or corrupt: {err}"
-        ) from err
+            f"checkpoint {path!r} ({size} bytes) cannot be read; it is truncated or corrupt ({detail}); "
+            "rerun the command that wrote it"
+        ) from None
     if not isinstance(state, dict) or "format_version" not in state:
         raise CheckpointError(f"{path!r} is not a dcmrl checkpoint (no format_version)")
     if state["format_version"] != FORMAT_VERSION:
@@ -113,26 +129,50 @@ def load_config_json(directory: str | os.PathLike[str]) -> dict[str, Any]:
         raise CheckpointError(f"no {CONFIG_NAME} in {os.fspath(directory)!r}; is it a run directory?")
     try:
         with open(path, encoding="utf-8") as f:
-            return json.load(f)
-    except json.JSONDecodeError as err:
-        raise CheckpointError(f"{path!r} is not valid JSON: {err}") from err
+            record = json.load(f)
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise CheckpointError(f"{path!r} is not valid JSON: {err}") from None
+    if not isinstance(record, dict):
+        raise CheckpointError(f"{path!r} holds a JSON {type(record).__name__}, not a run's config (a JSON object)")
+    return record
 
 
 def refuse_existing_run(directory: str | os.PathLike[str], resume: bool) -> bool:
-    """Whether ``directory`` already holds a run (a ``config.json`` or a checkpoint).
+    """Whether ``directory`` already holds a run that can be resumed (it has a checkpoint).
+
+    A directory with a ``config.json`` but no checkpoint holds a run that never got to its first
+    checkpoint (it failed or was stopped early): there is nothing to resume or to lose, so a new run
+    takes it over (its ``config.json`` is rewritten) with or without ``resume``.
 
     Raises:
-        FileExistsError: it does and ``resume`` is False (nothing is overwritten).
+        FileExistsError: it holds a checkpoint and ``resume`` is False (nothing is overwritten).
+        NotADirectoryError: ``directory`` is an existing file.
     """
     directory = os.fspath(directory)
-    has_run = os.path.exists(os.path.join(directory, CONFIG_NAME)) or os.path.exists(os.path.join(directory, CHECKPOINT_NAME))
+    if os.path.exists(directory) and not os.path.isdir(directory):
+        raise NotADirectoryError(f"--out {directory!r} is a file, not a directory; pick another --out")
+    has_run = os.path.exists(os.path.join(directory, CHECKPOINT_NAME))
     if has_run and not resume:
-        raise FileExistsError(f"{directory!r} already holds a run; pass resume=True (--resume) to continue it, or pick another --out")
+        raise FileExistsError(f"{directory!r} already holds a run; pass --resume to continue it, or pick another --out")
     return has_run
 
 
-def check_same_run(directory: str | os.PathLike[str], record: Mapping[str, Any]) -> None:
+#: keys of ``config.json`` that are facts about a run's inputs, not settings: a run written before
+#: one of them was recorded still resumes
+INFO_KEYS = ("skills_sha256",)
+
+
+def check_same_run(
+    directory: str | os.PathLike[str], record: Mapping[str, Any], may_differ: Iterable[str] = ()
+) -> list[str]:
     """Check that the run in ``directory`` was started with ``record`` (its ``config.json``), before resuming it.
+
+    Args:
+        may_differ: keys (``"seed"``) or config settings (``"config.epochs"``) that may differ: the
+            resumed run takes ``record``'s values (its ``config.json`` is rewritten by the caller).
+
+    Returns:
+        the keys of ``may_differ`` that do differ.
 
     Raises:
         CheckpointError: ``config.json`` is missing or unreadable, or differs from ``record``; the
@@ -140,12 +180,31 @@ def check_same_run(directory: str | os.PathLike[str], record: Mapping[str, Any])
     """
     old = load_config_json(directory)
     if old == dict(record):
-        return
-    diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
+        return []
+    allowed = set(may_differ)
+    if old.get("skills_sha256") and old.get("skills_sha256") == record.get("skills_sha256"):
+        allowed.add("skills")  # the same skills (by content), moved: the run follows them
+    diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k) and not (k in INFO_KEYS and k not in old))
     if "config" in diff and isinstance(old.get("config"), dict) and isinstance(record.get("config"), dict):
         a, b = old["config"], record["config"]
+        diff.remove("config")
         diff += [f"config.{k}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
-    raise CheckpointError(f"cannot resume {os.fspath(directory)!r}: it was started with different {', '.join(diff)}")
+    refused = [k for k in diff if k not in allowed]
+    if refused:
+        changes = ", ".join(f"{k} ({_lookup(old, k)!r} -> {_lookup(record, k)!r})" for k in refused[:4])
+        more = f" and {len(refused) - 4} more" if len(refused) > 4 else ""
+        raise CheckpointError(
+            f"cannot resume {os.fspath(directory)!r}: it was started with different {changes}{more}; "
+            "use the run's settings or pick another --out"
+        )
+    return diff
+
+
+def _lookup(record: Mapping[str, Any], key: str) -> Any:
+    value: Any = record
+    for part in key.split("."):
+        value = value.get(part) if isinstance(value, Mapping) else None
+    return value
 
 
 # ------------------------------------------------------------------------------ generator states
@@ -180,9 +239,33 @@ def set_torch_rng_state(generator: torch.Generator, state: torch.Tensor) -> None
     generator.set_state(state.cpu() if generator.device.type == "cpu" else state)
 
 
-def start_run(directory: str | os.PathLike[str], record: Mapping[str, Any], has_run: bool) -> None:
-    """Check a run being resumed against ``record`` (:func:`check_same_run`), then write ``config.json``."""
-    if has_run:
-        check_same_run(directory, record)
+def start_run(
+    directory: str | os.PathLike[str], record: Mapping[str, Any], has_run: bool, may_differ: Iterable[str] = ()
+) -> list[str]:
+    """Check a run being resumed against ``record`` (:func:`check_same_run`), then write ``config.json``.
+
+    Call it only once every input is checked: a run directory is created here, not before.
+    Returns the keys of ``may_differ`` that differ from the resumed run's.
+    """
+    changed = check_same_run(directory, record, may_differ) if has_run else []
     os.makedirs(directory, exist_ok=True)
     save_config_json(directory, record)
+    return changed
+
+
+def check_seed(seed: int) -> int:
+    """``seed`` if it is a valid seed (an integer in ``[0, 2**32)``); :class:`ValueError` naming ``--seed`` otherwise."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
+        raise ValueError(f"--seed must be an integer in [0, 2**32), got {seed!r}")
+    return int(seed)
+
+
+def file_digest(path: str | os.PathLike[str]) -> str:
+    """The SHA-256 of a file's bytes (hex): what identifies a skills checkpoint wherever it is moved."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(os.fspath(path), "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
