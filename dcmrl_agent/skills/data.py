@@ -41,17 +41,28 @@ def load_episodes(dataset_id: str, config: SkillConfig) -> Episodes:
             of ``config.obs_dim`` / ``config.action_dim``, an episode's lengths disagree, or no
             episode is long enough.
     """
-    import minari
+    from dcmrl_envs.datasets.common import open_dataset
 
     try:
-        dataset = minari.load_dataset(dataset_id)
-    except Exception as err:
-        root = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
-        raise DatasetError(f"cannot load Minari dataset {dataset_id!r} (looked under {root}): {err}") from err
+        dataset = open_dataset(dataset_id)
+    except (ValueError, OSError) as err:
+        raise DatasetError(f"--dataset: cannot load Minari dataset {dataset_id!r}: {err}") from None
+    try:
+        return _check_episodes(dataset_id, list(dataset.iterate_episodes()), config)
+    except (OSError, KeyError, RuntimeError) as err:  # h5py's errors on a corrupt file
+        path = os.path.join(str(dataset.storage.data_path), "main_data.hdf5")
+        raise DatasetError(
+            f"--dataset {dataset_id!r}: {path} cannot be read, it is corrupt ({type(err).__name__}: "
+            f"{str(err).strip().splitlines()[0][:200] if str(err).strip() else ''}); regenerate the dataset"
+        ) from None
+
+
+def _check_episodes(dataset_id: str, episodes: list, config: SkillConfig) -> Episodes:
     obs_list: list[np.ndarray] = []
     act_list: list[np.ndarray] = []
     ids: list[int] = []
-    for episode in dataset.iterate_episodes():
+    hint = f" (the {config.domain} skill config; is --domain right?)"
+    for episode in episodes:
         obs, act = episode.observations, episode.actions
         if not isinstance(obs, np.ndarray) or not isinstance(act, np.ndarray):
             raise DatasetError(
@@ -61,12 +72,12 @@ def load_episodes(dataset_id: str, config: SkillConfig) -> Episodes:
         if obs.ndim != 2 or obs.shape[1] != config.obs_dim:
             raise DatasetError(
                 f"dataset {dataset_id!r}: episode {episode.id} observations have shape {obs.shape}, "
-                f"the config expects (T+1, obs_dim={config.obs_dim})"
+                f"the config expects (T+1, obs_dim={config.obs_dim}){hint}"
             )
         if act.ndim != 2 or act.shape[1] != config.action_dim:
             raise DatasetError(
                 f"dataset {dataset_id!r}: episode {episode.id} actions have shape {act.shape}, "
-                f"the config expects (T, action_dim={config.action_dim})"
+                f"the config expects (T, action_dim={config.action_dim}){hint}"
             )
         if obs.shape[0] != act.shape[0] + 1:
             raise DatasetError(

@@ -16,20 +16,13 @@ from dcmrl_envs.maze.families import family_names
 
 
 def _load(dataset_id: str) -> Any:
-    import minari
+    from dcmrl_envs.datasets.common import open_dataset
 
-    from dcmrl_envs.datasets.common import check_dataset_id, dataset_exists, datasets_root
-
-    check_dataset_id(dataset_id)
-    if not dataset_exists(dataset_id):
-        raise FileNotFoundError(
-            f"no dataset {dataset_id!r} under {datasets_root()} (set MINARI_DATASETS_PATH, or generate it first)"
-        )
-    return minari.load_dataset(dataset_id)
+    return open_dataset(dataset_id)
 
 
 def _domain(dataset: Any) -> str:
-    meta = dataset.storage.metadata.get("dcmrl")
+    meta = dataset.storage.metadata.get("dcmrl") if isinstance(dataset.storage.metadata, dict) else None
     if not isinstance(meta, dict) or "domain" not in meta:
         raise ValueError(f"{dataset.spec.dataset_id!r} is not a dcmrl dataset (no 'dcmrl' metadata)")
     return str(meta["domain"])
@@ -112,12 +105,25 @@ def cmd_kitchen(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reading(dataset_id: str, read: Callable[[], Any]) -> Any:
+    """``read()``, with a damaged episode in the dataset's HDF5 file turned into one line naming the file."""
+    from dcmrl_envs.datasets.common import DatasetFileError, _first_line, datasets_root
+
+    try:
+        return read()
+    except (OSError, KeyError, RuntimeError) as err:  # h5py's errors on a corrupt file
+        path = datasets_root() / dataset_id / "data" / "main_data.hdf5"
+        raise DatasetFileError(
+            f"{path} cannot be read, it is corrupt ({type(err).__name__}: {_first_line(err)}); regenerate the dataset with --overwrite"
+        ) from None
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     dataset = _load(args.dataset_id)
     domain = _domain(dataset)
     if domain not in CHECKERS:
         raise ValueError(f"no checks for domain {domain!r}; known: {', '.join(CHECKERS)}")
-    problems = CHECKERS[domain](dataset, args)
+    problems = _reading(args.dataset_id, lambda: CHECKERS[domain](dataset, args))
     if problems:
         shown = problems[:20]
         more = f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else ""
@@ -132,7 +138,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     domain = _domain(dataset)
     if domain not in PLOTTERS:
         raise ValueError(f"no picture for domain {domain!r}; known: {', '.join(PLOTTERS)}")
-    print(f"wrote {PLOTTERS[domain](dataset, args)}")
+    print(f"wrote {_reading(args.dataset_id, lambda: PLOTTERS[domain](dataset, args))}")
     return 0
 
 

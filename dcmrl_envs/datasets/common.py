@@ -94,6 +94,63 @@ def check_dataset_id(dataset_id: str) -> str:
     return dataset_id
 
 
+class DatasetFileError(ValueError):
+    """A dataset's files are missing, truncated or corrupt; the message names the file."""
+
+
+def open_dataset(dataset_id: str) -> Any:
+    """``minari.load_dataset(dataset_id)`` with every way it fails turned into one clear error naming the file.
+
+    Checks, before Minari reads anything, that the dataset's folder exists, that its
+    ``data/metadata.json`` is a JSON object and that its ``data/main_data.hdf5`` opens as HDF5.
+
+    Raises:
+        ValueError: a malformed id.
+        FileNotFoundError: no such dataset under the datasets root.
+        DatasetFileError: a missing, truncated or corrupt metadata or data file.
+    """
+    import minari
+
+    check_dataset_id(dataset_id)
+    root = datasets_root()
+    folder = root / dataset_id
+    if not folder.is_dir():
+        raise FileNotFoundError(
+            f"no dataset {dataset_id!r} under {root} (set MINARI_DATASETS_PATH, or generate it first)"
+        )
+    data = folder / "data"
+    meta_path = data / "metadata.json"
+    hint = "regenerate the dataset (with --overwrite) or copy it again"
+    if not meta_path.is_file():
+        raise DatasetFileError(f"dataset {dataset_id!r} has no {meta_path}; {hint}")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DatasetFileError(f"{meta_path} is not valid JSON ({err}); {hint}") from None
+    if not isinstance(meta, dict):
+        raise DatasetFileError(f"{meta_path} holds a JSON {type(meta).__name__}, not Minari's metadata (a JSON object); {hint}")
+    main = data / "main_data.hdf5"
+    if meta.get("data_format", "hdf5") == "hdf5":
+        if not main.is_file():
+            raise DatasetFileError(f"dataset {dataset_id!r} has no {main}; {hint}")
+        import h5py
+
+        try:
+            with h5py.File(main, "r"):
+                pass
+        except OSError as err:
+            raise DatasetFileError(f"{main} ({main.stat().st_size} bytes) is not a readable HDF5 file, truncated or corrupt ({_first_line(err)}); {hint}") from None
+    try:
+        return minari.load_dataset(dataset_id)
+    except Exception as err:  # Minari raises many types (KeyError, ValueError, OSError...) for damaged files
+        raise DatasetFileError(f"dataset {dataset_id!r} in {folder} cannot be loaded ({type(err).__name__}: {_first_line(err)}); {hint}") from None
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0][:200] if text else type(err).__name__
+
+
 def check_writable(dataset_id: str, overwrite: bool) -> None:
     """Refuse, before any work, a malformed id or an existing dataset without ``overwrite``.
 
