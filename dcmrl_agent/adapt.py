@@ -40,6 +40,7 @@ from dcmrl_agent.common.checkpoint import (
     CHECKPOINT_NAME,
     atomic_write_bytes,
     check_same_run,
+    check_seed,
     load_checkpoint,
     numpy_rng_state,
     refuse_existing_run,
@@ -159,11 +160,13 @@ def adapt(
     device: str | torch.device = "auto",
     progress_bar: bool = True,
     resume: bool = False,
+    skills_dir: Optional[str | os.PathLike[str]] = None,
 ) -> AdaptResult:
     """Condition on, then fine-tune on, task ``task`` of ``env_id``; write ``episodes.csv`` under ``out_dir``.
 
     Args:
         resume: continue the run in ``out_dir`` exactly from its checkpoint.
+        skills_dir: where the meta-training run's skills are now, if they moved (default: where it recorded them).
 
     Raises:
         FileExistsError: ``out_dir`` already holds a run and ``resume`` is False.
@@ -175,12 +178,13 @@ def adapt(
     from dcmrl_agent.common.envs import FixedTask
 
     out_dir, meta_dir = os.fspath(out_dir), os.fspath(meta_dir)
+    check_seed(seed)
     if config.checkpoint_every < 1:
         raise ConfigError(f"checkpoint_every must be >= 1, got {config.checkpoint_every}")
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     has_run = refuse_existing_run(out_dir, resume)
     dev = resolve_device(device)
-    agent, skills, record = load_meta_agent(meta_dir, dev)
+    agent, skills, record = load_meta_agent(meta_dir, dev, skills_dir)
     meta_cfg = agent.config
     env_domain = domain_of_env(env_id)
     if meta_cfg.domain != env_domain:

@@ -24,6 +24,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any, Optional
 
+from dcmrl_envs.argtypes import OneLineParser, device, non_negative_int, positive_float, positive_int, quiet_notices, seed
+
 
 def _domain_of(name: str) -> str:
     return "kitchen" if "kitchen" in name.lower() else "maze"
@@ -31,10 +33,10 @@ def _domain_of(name: str) -> str:
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="quick", help="smoke (seconds), quick (CPU minutes) or paper (default: quick)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of every random choice (default 0)")
     p.add_argument("--out", required=True, help="run directory")
-    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda (default auto)")
-    p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = torch's default)")
+    p.add_argument("--device", type=device, default="auto", help="auto (CUDA when present), cpu, cuda or cuda:N (default auto)")
+    p.add_argument("--threads", type=non_negative_int, default=0, help="torch intra-op threads (0 = torch's default)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -42,14 +44,14 @@ def _meta_args(p: argparse.ArgumentParser, switches: bool) -> None:
     p.add_argument("--env", required=True, help="meta-training task family, e.g. DCMRLMaze-train10-v0")
     p.add_argument("--skills", required=True, help="a pretrain-skills run directory of the same domain")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
-    p.add_argument("--epochs", type=int, default=None, help="meta-training epochs (default: the preset's)")
-    p.add_argument("--stop-after", type=int, default=None, help="stop (with a checkpoint) after this many epochs in total")
+    p.add_argument("--epochs", type=positive_int, default=None, help="meta-training epochs (default: the preset's; more than a finished run's, with --resume, continues it)")
+    p.add_argument("--stop-after", type=positive_int, default=None, help="stop (with a checkpoint) after this many epochs in total")
     if switches:
         p.add_argument("--no-contrastive", action="store_true", help="no contrastive task-context loss")
         p.add_argument("--no-gqvae", action="store_true", help="no GQ-VAE on contexts and skills")
         p.add_argument("--quantizer", choices=("gq", "vq"), default=None, help="Gaussian codes (gq, default) or plain vector codes (vq)")
-        p.add_argument("--context-codes", type=int, default=None, help="context codebook size (default 16; 0 = no GQ-VAE on the task context)")
-        p.add_argument("--skill-codes", type=int, default=None, help="skill codebook size (default 16; 0 = no GQ-VAE on the skill)")
+        p.add_argument("--context-codes", type=non_negative_int, default=None, help="context codebook size (default 16; 0 = no GQ-VAE on the task context)")
+        p.add_argument("--skill-codes", type=non_negative_int, default=None, help="skill codebook size (default 16; 0 = no GQ-VAE on the skill)")
         p.add_argument(
             "--execute-codes", action="store_true",
             help="the critic, actor and collector use the matched codes (default: the encoders' own Gaussians, clustered by the GQ-VAEs)",
@@ -66,9 +68,13 @@ def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
     a = sub.add_parser("adapt", help="meta-testing: condition a meta-trained policy on a target task, then fine-tune it")
     a.add_argument("--meta", required=True, help="a meta-train (or baseline simpl) run directory")
     a.add_argument("--env", required=True, help="target env id, e.g. DCMRLMaze-target-v0")
-    a.add_argument("--task", type=int, required=True, help="task index within the env's family")
-    a.add_argument("--condition-episodes", type=int, default=None, help="conditioning episodes (default: the preset's, 20)")
-    a.add_argument("--episodes", type=int, default=None, help="fine-tuning episodes after conditioning (default: the preset's)")
+    a.add_argument("--task", type=non_negative_int, required=True, help="task index within the env's family")
+    a.add_argument("--condition-episodes", type=non_negative_int, default=None, help="conditioning episodes (default: the preset's, 20)")
+    a.add_argument("--episodes", type=non_negative_int, default=None, help="fine-tuning episodes after conditioning (default: the preset's)")
+    a.add_argument(
+        "--skills", default=None,
+        help="where the meta-training run's skills are now, if their folder was moved (default: the path it recorded)",
+    )  # fmt: skip
     a.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
     _add_common(a)
     a.set_defaults(preset=None)
@@ -79,14 +85,17 @@ def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``dcmrl`` (exposed for documentation and tests)."""
-    parser = argparse.ArgumentParser(prog="dcmrl", description="DCMRL agents: skill pre-training, DCMRL meta-training and adaptation, and the baselines (SAC, SPiRL, SiMPL).")
+    from dcmrl_envs import __version__
+
+    parser = OneLineParser(prog="dcmrl", description="DCMRL agents: skill pre-training, DCMRL meta-training and adaptation, and the baselines (SAC, SPiRL, SiMPL).")
+    parser.add_argument("--version", action="version", version=f"dcmrl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("pretrain-skills", help="pre-train skills (encoder, closed-loop policy, prior) on a Minari dataset")
     p.add_argument("--dataset", required=True, help="Minari dataset id, e.g. dcmrl/maze-planner-v0")
     p.add_argument("--domain", choices=("maze", "kitchen"), default=None, help="default: guessed from the dataset id")
     p.add_argument("--config", default=None, help="JSON/YAML SkillConfig file; overrides --preset")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint (a larger training length continues a finished run)")
     _add_common(p)
 
     b = sub.add_parser("baseline", help="run a baseline on one task")
@@ -96,10 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
     a = bsub.add_parser("sac", help="SB3 SAC on raw actions with the same episode budget")
     for q in (s, a):
         q.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
-        q.add_argument("--checkpoint-every", type=int, default=10, help="episodes between resumable checkpoints (default 10)")
+        q.add_argument("--checkpoint-every", type=positive_int, default=10, help="episodes between resumable checkpoints (default 10)")
         q.add_argument("--env", required=True, help="env id, e.g. DCMRLMaze-target-v0")
-        q.add_argument("--task", type=int, required=True, help="task index within the env's family")
-        q.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
+        q.add_argument("--task", type=non_negative_int, required=True, help="task index within the env's family")
+        q.add_argument("--episodes", type=positive_int, default=None, help="training episodes (default: the preset's)")
         _add_common(q)
     _add_meta_subcommands(sub, bsub)
 
@@ -120,14 +129,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--env", default=None,
         help="env id of the skills' domain (default DCMRLMaze-train-v0 for maze skills, DCMRLKitchen-train-v0 for kitchen skills)",
     )  # fmt: skip
-    k.add_argument("--episodes", type=int, default=20, help="episodes per set (default 20)")
-    k.add_argument("--steps", type=int, default=0, help="low-level steps per episode (0 = the env's time limit: maze 2000, kitchen 280)")
-    k.add_argument("--latent-bound", type=float, default=4.0, help="clip of the skill latent in the skill env (default 4)")
-    k.add_argument("--seed", type=int, default=0, help="seed of the starts, latents and random actions (default 0)")
+    k.add_argument("--episodes", type=positive_int, default=20, help="episodes per set (default 20)")
+    k.add_argument("--steps", type=non_negative_int, default=0, help="low-level steps per episode (0 = the env's time limit: maze 2000, kitchen 280)")
+    k.add_argument("--latent-bound", type=positive_float, default=4.0, help="clip of the skill latent in the skill env (default 4)")
+    k.add_argument("--seed", type=seed, default=0, help="seed of the starts, latents and random actions (default 0)")
     k.add_argument("--out", required=True, help="output directory (coverage.json + coverage.png, or subtasks.json + subtasks.png)")
     k.add_argument("--overwrite", action="store_true", help="replace existing results in --out")
-    k.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu: one observation at a time)")
-    k.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = torch's default)")
+    k.add_argument("--device", type=device, default="cpu", help="cpu, cuda or auto (default cpu: one observation at a time)")
+    k.add_argument("--threads", type=non_negative_int, default=0, help="torch intra-op threads (0 = torch's default)")
     return parser
 
 
@@ -199,13 +208,28 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
         config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,
         max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset,
     )  # fmt: skip
-    row = result.last_row
+    row = result.last_row or _last_progress_row(result.out_dir)  # a finished run resumed: nothing ran now
+    already = "" if result.last_row else "already finished, "
     print(
-        f"{'baseline simpl' if simpl else 'meta-train'} ({config.method}): {result.epoch}/{result.total_epochs} epochs in "
+        f"{'baseline simpl' if simpl else 'meta-train'} ({config.method}): {already}{result.epoch}/{result.total_epochs} epochs in "
         f"{result.out_dir}; last epoch training-task success {row.get('train_success', float('nan')):.2f}, "
         f"return {row.get('train_return', float('nan')):.2f}"
     )
     return 0
+
+
+def _last_progress_row(out_dir: str) -> dict[str, float]:
+    from dcmrl_agent.common.utils import read_csv
+
+    path = os.path.join(out_dir, "progress.csv")
+    rows = read_csv(path) if os.path.isfile(path) else []
+    out: dict[str, float] = {}
+    for key, value in (rows[-1] if rows else {}).items():
+        try:
+            out[key] = float(value)
+        except (TypeError, ValueError):
+            pass
+    return out
 
 
 def _adapt(args: argparse.Namespace) -> int:
@@ -218,11 +242,15 @@ def _adapt(args: argparse.Namespace) -> int:
     config = adapt_config_from(preset, domain_of_env(args.env), args.condition_episodes, args.episodes)
     result = adapt(
         config, args.meta, args.env, args.task, args.out, seed=args.seed, device=args.device,
-        progress_bar=not args.no_progress, resume=args.resume,
+        progress_bar=not args.no_progress, resume=args.resume, skills_dir=args.skills,
     )  # fmt: skip
+
+    def rate(x: float) -> str:
+        return "-" if x != x else f"{x:.2f}"  # no episodes of that kind: no rate
+
     print(
         f"adapt: task {args.task}, {result.episodes} episodes ({config.condition_episodes} conditioning); success "
-        f"{result.condition_success:.2f} while conditioning, {result.finetune_success:.2f} while fine-tuning; "
+        f"{rate(result.condition_success)} while conditioning, {rate(result.finetune_success)} while fine-tuning; "
         f"wrote {os.path.join(result.out_dir, 'episodes.csv')}"
     )
     return 0
@@ -266,12 +294,46 @@ def _evaluate_kitchen_skills(args: argparse.Namespace) -> int:
     return 0
 
 
+#: what ``dcmrl`` prints when torch is missing (a ``pip install .`` without the ``agent`` extra)
+TORCH_MISSING = (
+    "dcmrl: error: torch is not installed ({err}); the dcmrl command needs the 'agent' extra: install the CPU "
+    "build of torch first (pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu; an unpinned "
+    'torch pulls a multi-GB CUDA build), then pip install "dcmrl[agent]"'
+)
+
+
+def _command_name(args: argparse.Namespace) -> str:
+    return " ".join(str(x) for x in (args.command, getattr(args, "baseline", None), getattr(args, "evaluate", None)) if x)
+
+
+def describe_os_error(err: OSError) -> str:
+    """One line for an ``OSError``: what failed, on which path, and what to do for a full or read-only disk."""
+    import errno
+
+    if not (err.strerror and err.filename):
+        return str(err)
+    paths = f"{err.filename}" + (f" -> {err.filename2}" if err.filename2 else "")
+    hint = {
+        errno.ENOSPC: "; the disk is full: free some space or pick another --out",
+        errno.EDQUOT: "; the disk quota is exceeded: free some space or pick another --out",
+        errno.EROFS: "; the file system is read-only: pick another --out",
+        errno.EACCES: "; no permission: pick another --out",
+        errno.ENOTDIR: "; a part of the path is a file, not a folder",
+    }.get(err.errno or 0, "")
+    return f"{err.strerror}: {paths}{hint}"
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of the ``dcmrl`` console script; returns the exit status."""
+    quiet_notices()
     args = build_parser().parse_args(argv)
-    if getattr(args, "threads", 0):
+    name = f"dcmrl {_command_name(args)}"
+    try:
         import torch
-
+    except ImportError as err:
+        print(TORCH_MISSING.format(err=err), file=sys.stderr)
+        return 2
+    if getattr(args, "threads", 0):
         torch.set_num_threads(args.threads)
     from dcmrl_agent.common.checkpoint import CheckpointError
     from dcmrl_agent.common.config import ConfigError
@@ -291,7 +353,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if args.command == "evaluate" and args.evaluate == "skills":
             return _evaluate_skills(args)
     except (FileExistsError, CheckpointError, ConfigError, DatasetError, FileNotFoundError, ValueError) as err:
-        print(f"dcmrl {args.command}: error: {err}", file=sys.stderr)
+        print(f"{name}: error: {err}", file=sys.stderr)
+        return 2
+    except ImportError as err:
+        print(f'{name}: error: a dependency is missing ({err}); pip install "dcmrl[agent]"', file=sys.stderr)
+        return 2
+    except OSError as err:  # a full or read-only disk, a path under a file, no permission...
+        print(f"{name}: error: {describe_os_error(err)}", file=sys.stderr)
         return 2
     raise AssertionError("unreachable")
 

@@ -15,6 +15,7 @@ from dcmrl_agent.baselines.common import BaselineResult, make_task_env
 from dcmrl_agent.baselines.sb3_state import SAC_STATE_KEYS, restore_sac_state, sac_state
 from dcmrl_agent.common.checkpoint import (
     CHECKPOINT_NAME,
+    check_seed,
     load_checkpoint,
     refuse_existing_run,
     save_checkpoint,
@@ -50,13 +51,17 @@ def run_sac(
     from stable_baselines3.common.callbacks import BaseCallback
 
     config = baseline_preset(preset, domain_of_env(env_id))
+    check_seed(seed)
     episodes = episodes if episodes is not None else config.episodes
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
     if checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every must be >= 1, got {checkpoint_every}")
     dev = resolve_device(device)
     record = {"stage": STAGE, "env": env_id, "task": task, "episodes": episodes, "seed": seed, "config": to_dict(config)}
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     has_run = refuse_existing_run(out_dir, resume)
+    seeded = SeededResets(make_task_env(env_id, task, config.max_episode_steps), seed)  # env id, task: checked before the run starts
     start_run(out_dir, record, has_run)
     state = load_checkpoint(ckpt_path, SAC_STATE_KEYS, map_location="cpu") if has_run and os.path.exists(ckpt_path) else None
     done_before = int(state["callback"]["done"]) if state is not None else 0
@@ -64,8 +69,8 @@ def run_sac(
     csv_path = os.path.join(out_dir, "episodes.csv")
     log = CSVLog(csv_path, fields, truncate_after=done_before - 1, key="episode")
     if done_before >= episodes:
+        seeded.close()
         return BaselineResult(done_before, 0, 0, csv_path, already_done=True)
-    seeded = SeededResets(make_task_env(env_id, task, config.max_episode_steps), seed)
     limit = seeded.spec.max_episode_steps if seeded.spec is not None and seeded.spec.max_episode_steps else 2000
     c = config.sac
     model = SAC(

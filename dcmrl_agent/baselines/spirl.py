@@ -14,16 +14,17 @@ from typing import Any, Optional
 from dcmrl_agent.baselines.common import BaselineResult, make_task_env
 from dcmrl_agent.common.checkpoint import (
     CHECKPOINT_NAME,
+    check_seed,
     load_checkpoint,
     refuse_existing_run,
     save_checkpoint,
     start_run,
 )
-from dcmrl_agent.common.config import baseline_preset, to_dict
-from dcmrl_agent.common.envs import domain_of_env
+from dcmrl_agent.common.config import ConfigError, baseline_preset, to_dict
+from dcmrl_agent.common.envs import check_skills_domain, domain_of_env
 from dcmrl_agent.common.utils import CSVLog, episode_fields, episode_row, read_csv, resolve_device
 from dcmrl_agent.rl.sac import KLSAC, LEARN_STATE_KEYS, Callback, learn
-from dcmrl_agent.skills.model import load_skill_model
+from dcmrl_agent.skills.model import load_skill_model, skills_digest
 from dcmrl_agent.skills.skill_env import SkillEnv, TorchSkillPolicy
 
 STAGE = "baseline-spirl"
@@ -50,20 +51,32 @@ def run_spirl(
         ConfigError: unknown env id or preset.
     """
     config = baseline_preset(preset, domain_of_env(env_id))
+    check_seed(seed)
     episodes = episodes if episodes is not None else config.episodes
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
     if checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every must be >= 1, got {checkpoint_every}")
     dev = resolve_device(device)
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     has_run = refuse_existing_run(out_dir, resume)  # before the skills are loaded
+    # ---- every input checked before the run directory is made
     model, skill_cfg = load_skill_model(skills_dir, dev)
+    check_skills_domain(skill_cfg.domain, env_id, skills_dir)
+    low = make_task_env(env_id, task, config.max_episode_steps)
+    shapes = (low.observation_space.shape, low.action_space.shape)
+    if shapes != ((skill_cfg.obs_dim,), (skill_cfg.action_dim,)):
+        low.close()
+        raise ConfigError(
+            f"{env_id!r} has observations {shapes[0]} and actions {shapes[1]}, but the skills in {skills_dir!r} "
+            f"expect ({skill_cfg.obs_dim},) and ({skill_cfg.action_dim},)"
+        )
     record = {
         "stage": STAGE, "env": env_id, "task": task, "skills": os.path.abspath(skills_dir),
-        "episodes": episodes, "seed": seed, "config": to_dict(config),
+        "skills_sha256": skills_digest(skills_dir), "episodes": episodes, "seed": seed, "config": to_dict(config),
     }  # fmt: skip
     start_run(out_dir, record, has_run)
     state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=dev) if has_run and os.path.exists(ckpt_path) else None
-    low = make_task_env(env_id, task, config.max_episode_steps)
     env = SkillEnv(low, TorchSkillPolicy(model, dev), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
     agent = KLSAC(skill_cfg.obs_dim, skill_cfg.latent_dim, config.sac, prior=model.prior, device=dev, seed=seed)
     fields = episode_fields(env_id)

@@ -170,18 +170,27 @@ class MetaAgent(nn.Module):
         }
 
 
-def load_meta_agent(run_dir: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[MetaAgent, Any, dict[str, Any]]:
+def load_meta_agent(
+    run_dir: str | os.PathLike[str], device: str | torch.device = "cpu", skills_dir: Optional[str | os.PathLike[str]] = None
+) -> tuple[MetaAgent, Any, dict[str, Any]]:
     """The meta-trained agent of a ``meta-train`` run directory, its skill model and its ``config.json`` record.
 
+    Args:
+        skills_dir: where the run's skills are now (``adapt --skills``), when they were moved since
+            meta-training; checked against the recorded ``skills_sha256``. Default: the recorded path.
+
     Raises:
-        CheckpointError: not a meta-training run, or its checkpoint is missing / truncated / mismatched.
+        CheckpointError: not a meta-training run, its checkpoint is missing / truncated / mismatched,
+            or its skills are not where it recorded them (or not the same skills).
     """
-    from dcmrl_agent.skills.model import load_skill_model
+    from dcmrl_agent.skills.model import load_skill_model, skills_digest
 
     run_dir = os.fspath(run_dir)
     record = load_config_json(run_dir)
     if record.get("stage") != STAGE:
-        raise CheckpointError(f"{run_dir!r} is a {record.get('stage')!r} run, not a {STAGE!r} run")
+        raise CheckpointError(f"--meta {run_dir!r} is a {record.get('stage')!r} run, not a {STAGE!r} run")
+    if not isinstance(record.get("config"), dict) or "skills" not in record:
+        raise CheckpointError(f"{os.path.join(run_dir, 'config.json')!r} lacks the run's config or its skills")
     if record["config"].get("gqvae", True) and "skill_code_frame" not in record["config"]:
         raise CheckpointError(
             f"{run_dir!r} was meta-trained by an older dcmrl whose GQ-VAEs acted differently (executed codes, "
@@ -190,7 +199,24 @@ def load_meta_agent(run_dir: str | os.PathLike[str], device: str | torch.device 
     config = from_dict(MetaConfig, record["config"])
     state = load_checkpoint(os.path.join(run_dir, CHECKPOINT_NAME), ["agent", "epoch"], map_location="cpu")
     dev = resolve_device(device)
-    skills, _ = load_skill_model(record["skills"], dev)
+    if skills_dir is None:
+        skills_dir = record["skills"]
+        if not os.path.isdir(skills_dir):
+            raise CheckpointError(
+                f"the skills that {run_dir!r} was meta-trained with are gone from {skills_dir!r} (moved or deleted?); "
+                "pass --skills DIR with their new place"
+            )
+    elif record.get("skills_sha256") and skills_digest(skills_dir) != record["skills_sha256"]:
+        raise CheckpointError(
+            f"--skills {os.fspath(skills_dir)!r} are not the skills {run_dir!r} was meta-trained with "
+            f"(those were in {record['skills']!r}; their checkpoints differ)"
+        )
+    skills, _ = load_skill_model(skills_dir, dev)
     agent = MetaAgent(config, skills.config.obs_dim, skills.config.latent_dim, skills.prior, torch.Generator().manual_seed(0))
-    agent.load_agent_state(state["agent"])
+    try:
+        agent.load_agent_state(state["agent"])
+    except (RuntimeError, KeyError) as err:
+        raise CheckpointError(
+            f"the checkpoint of {run_dir!r} does not fit its config and skills ({str(err).splitlines()[0][:120]})"
+        ) from None
     return agent.to(dev), skills, record

@@ -71,14 +71,14 @@ import torch
 
 from dcmrl_agent.common.checkpoint import (
     CHECKPOINT_NAME,
-    check_same_run,
+    check_seed,
     load_checkpoint,
     numpy_rng_state,
     refuse_existing_run,
     save_checkpoint,
-    save_config_json,
     set_numpy_rng_state,
     set_torch_rng_state,
+    start_run,
     torch_rng_state,
 )
 from dcmrl_agent.common.collect import EpisodeResult, collect_episodes
@@ -133,13 +133,20 @@ def _usage(counts: torch.Tensor, prefix: str) -> dict[str, float]:
 def run_record(
     config: MetaConfig, env_id: str, skills_dir: str, seed: int, task_ids: Sequence[int], preset: Optional[str] = None
 ) -> dict[str, Any]:
-    """What ``config.json`` of a meta-training run holds (checked on resume)."""
+    """What ``config.json`` of a meta-training run holds (checked on resume).
+
+    ``skills_sha256`` identifies the skills by content: a run whose skills folder moved resumes
+    with ``--skills`` at the new place, and adaptation finds them with ``adapt --skills``.
+    """
+    from dcmrl_agent.skills.model import skills_digest
+
     return {
         "stage": STAGE,
         "method": config.method,
         "preset": preset,
         "env": env_id,
         "skills": os.path.abspath(skills_dir),
+        "skills_sha256": skills_digest(skills_dir),
         "seed": seed,
         "task_ids": list(task_ids),
         "config": to_dict(config),
@@ -192,6 +199,9 @@ def meta_train(
     """
 
     out_dir, skills_dir = os.fspath(out_dir), os.fspath(skills_dir)
+    check_seed(seed)
+    if max_epochs is not None and max_epochs < 1:
+        raise ConfigError(f"--stop-after must be >= 1, got {max_epochs}")
     dev = resolve_device(device)
     domain_of_env(env_id)
     if config.domain != domain_of_env(env_id):
@@ -210,10 +220,7 @@ def meta_train(
     n_tasks = n_family if config.tasks <= 0 else min(config.tasks, n_family)
     task_ids = list(range(n_tasks))
     record = run_record(config, env_id, skills_dir, seed, task_ids, preset)
-    if has_run:
-        check_same_run(out_dir, record)
-    os.makedirs(out_dir, exist_ok=True)
-    save_config_json(out_dir, record)
+    start_run(out_dir, record, has_run, may_differ=("config.epochs",))  # a finished run continues to more epochs
     per_epoch = config.prior_episodes + config.posterior_episodes
     envs = [make_env(env_id, config.max_episode_steps) for _ in range(n_tasks * max(per_epoch, config.warmup_episodes))]
 

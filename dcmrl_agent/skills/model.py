@@ -13,6 +13,7 @@ from torch import nn
 from dcmrl_agent.common.checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
+    file_digest,
     load_checkpoint,
     load_config_json,
 )
@@ -119,9 +120,19 @@ def load_skill_model(run_dir: str | os.PathLike[str], device: str | torch.device
     """
     record = load_config_json(run_dir)
     if record.get("stage") != STAGE:
-        raise CheckpointError(f"{os.fspath(run_dir)!r} is a {record.get('stage')!r} run, not a {STAGE!r} run")
+        raise CheckpointError(f"--skills {os.fspath(run_dir)!r} is a {record.get('stage')!r} run, not a {STAGE!r} run")
+    if not isinstance(record.get("config"), dict):
+        raise CheckpointError(f"{os.path.join(os.fspath(run_dir), 'config.json')!r} has no skill config")
     config = from_dict(SkillConfig, record["config"])
     state = load_checkpoint(os.path.join(os.fspath(run_dir), CHECKPOINT_NAME), ["model"], map_location="cpu")
     model = SkillModel(config)
     model.load_state_dict(state["model"])
     return model.to(resolve_device(device)).eval(), config
+
+
+def skills_digest(run_dir: str | os.PathLike[str]) -> str:
+    """The SHA-256 of a ``pretrain-skills`` run's checkpoint: identifies the skills wherever the folder moves."""
+    path = os.path.join(os.fspath(run_dir), CHECKPOINT_NAME)
+    if not os.path.isfile(path):
+        raise CheckpointError(f"no checkpoint at {path!r}")
+    return file_digest(path)

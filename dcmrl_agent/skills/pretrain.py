@@ -34,14 +34,14 @@ from torch import nn
 
 from dcmrl_agent.common.checkpoint import (
     CHECKPOINT_NAME,
-    check_same_run,
+    check_seed,
     load_checkpoint,
     numpy_rng_state,
     refuse_existing_run,
     save_checkpoint,
-    save_config_json,
     set_numpy_rng_state,
     set_torch_rng_state,
+    start_run,
     torch_rng_state,
 )
 from dcmrl_agent.common.config import SkillConfig, to_dict
@@ -113,16 +113,15 @@ def pretrain_skills(
         DatasetError: the dataset does not fit the config.
     """
     out_dir = os.fspath(out_dir)
+    check_seed(seed)
+    if max_steps is not None and max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     dev = resolve_device(device)
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     record = _run_record(config, dataset_id, seed)
-    os.makedirs(out_dir, exist_ok=True)
     has_run = refuse_existing_run(out_dir, resume)
-    if has_run:
-        check_same_run(out_dir, record)
-    save_config_json(out_dir, record)
 
-    # ---- data: episodes -> train / validation chunk samplers
+    # ---- data: episodes -> train / validation chunk samplers (checked before the run directory is made)
     episodes = load_episodes(dataset_id, config)
     train_idx, val_idx = split_episodes(len(episodes), config.val_fraction, seed)
     train = ChunkSampler(episodes.subset(train_idx), config.horizon)
@@ -132,6 +131,7 @@ def pretrain_skills(
     val_obs, val_act = (torch.as_tensor(x, device=dev) for x in val.chunks(np.sort(val_rng.choice(len(val), n_val, replace=False))))
     steps_per_epoch = config.steps_per_epoch or max(1, len(train) // config.batch_size)
     total_steps = max(1, math.ceil(config.epochs * steps_per_epoch))
+    start_run(out_dir, record, has_run, may_differ=("config.epochs",))  # a finished run continues to more epochs
 
     # ---- model, optimiser, generators (all from the seed)
     torch_gen = torch.Generator().manual_seed(seed)

@@ -284,8 +284,8 @@ def test_bad_inputs_are_clear_errors(skills, tmp_path, capsys):
     assert meta(skills, tmp_path / "f", "--epochs", "1") == 0
     assert meta(skills, tmp_path / "f", "--epochs", "1") == 2
     assert "--resume" in capsys.readouterr().err
-    assert meta(skills, tmp_path / "f", "--epochs", "2", "--resume") == 2  # different settings
-    assert "different config" in capsys.readouterr().err
+    assert meta(skills, tmp_path / "f", "--epochs", "1", "--no-contrastive", "--resume") == 2  # different settings
+    assert "different config.contrastive" in capsys.readouterr().err
 
 
 def test_presets():
