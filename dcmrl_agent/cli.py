@@ -24,7 +24,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any, Optional
 
-from dcmrl_envs.argtypes import OneLineParser, device, non_negative_int, positive_float, positive_int, quiet_notices, seed
+from dcmrl_envs.argtypes import OneLineParser, describe_os_error, device, non_negative_int, positive_float, positive_int, quiet_notices, seed
 
 
 def _domain_of(name: str) -> str:
@@ -304,23 +304,6 @@ TORCH_MISSING = (
 
 def _command_name(args: argparse.Namespace) -> str:
     return " ".join(str(x) for x in (args.command, getattr(args, "baseline", None), getattr(args, "evaluate", None)) if x)
-
-
-def describe_os_error(err: OSError) -> str:
-    """One line for an ``OSError``: what failed, on which path, and what to do for a full or read-only disk."""
-    import errno
-
-    if not (err.strerror and err.filename):
-        return str(err)
-    paths = f"{err.filename}" + (f" -> {err.filename2}" if err.filename2 else "")
-    hint = {
-        errno.ENOSPC: "; the disk is full: free some space or pick another --out",
-        errno.EDQUOT: "; the disk quota is exceeded: free some space or pick another --out",
-        errno.EROFS: "; the file system is read-only: pick another --out",
-        errno.EACCES: "; no permission: pick another --out",
-        errno.ENOTDIR: "; a part of the path is a file, not a folder",
-    }.get(err.errno or 0, "")
-    return f"{err.strerror}: {paths}{hint}"
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import errno
 from collections.abc import Callable
+from pathlib import Path
 from typing import NoReturn
 
 
@@ -95,3 +97,27 @@ def quiet_notices() -> None:
     except ImportError:
         return
     farama_notifications.notifications.pop("gymnasium_robotics", None)
+
+
+def describe_os_error(err: OSError) -> str:
+    """One line for an ``OSError``: what failed, on which path, and what to do for a full or read-only disk."""
+    if not (err.strerror and err.filename):
+        return str(err)
+    paths = f"{err.filename}" + (f" -> {err.filename2}" if err.filename2 else "")
+    hint = {
+        errno.ENOSPC: "; the disk is full: free some space or pick another --out",
+        errno.EDQUOT: "; the disk quota is exceeded: free some space or pick another --out",
+        errno.EROFS: "; the file system is read-only: pick another --out",
+        errno.EACCES: "; no permission: pick another --out",
+        errno.ENOTDIR: "; a part of the path is a file, not a folder",
+    }.get(err.errno or 0, "")
+    return f"{err.strerror}: {paths}{hint}"
+
+
+def check_output_file(path: str) -> Path:
+    """``path`` as a ``Path`` for an output file, its folder created: :class:`ValueError` if it is a folder."""
+    out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"--out {path!r} is a folder; give a file name, e.g. {out / 'picture.png'}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return out

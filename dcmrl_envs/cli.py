@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Optional
 
-from dcmrl_envs.argtypes import positive_int
+from dcmrl_envs.argtypes import OneLineParser, check_output_file, describe_os_error, positive_int, quiet_notices, seed
 from dcmrl_envs.registration import MAZE_IDS
 
 
@@ -25,9 +25,8 @@ def cmd_plot_tasks(args: argparse.Namespace) -> int:
     from dcmrl_envs.maze.layout import paper_layout
     from dcmrl_envs.maze.plot import plot_families
 
+    out = check_output_file(args.out)
     fig = plot_families(paper_layout(), [args.families])
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=args.dpi)
     print(f"wrote {out}")
     return 0
@@ -120,7 +119,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from dcmrl_envs.maze.families import family_names
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="dcmrl-datasets",
         description=(
             "dcmrl environments: task-family pictures, a demo, and the offline dataset generators "
@@ -131,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="build every maze env, drive one episode each, save pictures of the task families")
     p.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the episodes (default: 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the episodes (default: 0)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("plot-tasks", help="draw the goals of maze task families on the maze (PNG)")
@@ -154,12 +153,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``dcmrl-datasets``; returns the exit status."""
+    quiet_notices()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
     except (ValueError, FileNotFoundError, FileExistsError) as err:
         print(f"dcmrl-datasets {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a full or read-only disk, a path under a file, no permission...
+        print(f"dcmrl-datasets {args.command}: error: {describe_os_error(err)}", file=sys.stderr)
         return 2
     except ImportError as err:
         print(

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from dcmrl_envs.argtypes import float_in, positive_int
+from dcmrl_envs.argtypes import check_output_file, float_in, positive_int, seed
 from dcmrl_envs.maze.families import family_names
 
 
@@ -73,6 +73,11 @@ def print_summary(path: Path, summary: Any) -> None:
 def cmd_maze(args: argparse.Namespace) -> int:
     from dcmrl_envs.datasets.maze import PRESETS, MazeDatasetConfig, generate_maze_dataset
 
+    shortest = MazeDatasetConfig.min_episode_steps
+    if args.max_episode_steps <= shortest:
+        raise ValueError(
+            f"--max-episode-steps must be more than {shortest} (shorter episodes are dropped), got {args.max_episode_steps}"
+        )
     size = {"episodes": args.episodes} if args.episodes else {"steps": args.steps} if args.steps else PRESETS[args.preset]
     cfg = MazeDatasetConfig(
         **size,
@@ -91,6 +96,8 @@ def cmd_maze(args: argparse.Namespace) -> int:
 def cmd_kitchen(args: argparse.Namespace) -> int:
     from dcmrl_envs.datasets.kitchen import KitchenDatasetConfig, generate_kitchen_dataset
 
+    if args.max_episode_steps < 10:
+        raise ValueError(f"--max-episode-steps must be at least 10, got {args.max_episode_steps}")
     cfg = KitchenDatasetConfig(
         episodes=args.episodes,
         seed=args.seed,
@@ -112,6 +119,8 @@ def _reading(dataset_id: str, read: Callable[[], Any]) -> Any:
     try:
         return read()
     except (OSError, KeyError, RuntimeError) as err:  # h5py's errors on a corrupt file
+        if isinstance(err, OSError) and err.filename and not str(err.filename).endswith(".hdf5"):
+            raise  # another file (the picture being written): the CLI names it
         path = datasets_root() / dataset_id / "data" / "main_data.hdf5"
         raise DatasetFileError(
             f"{path} cannot be read, it is corrupt ({type(err).__name__}: {_first_line(err)}); regenerate the dataset with --overwrite"
@@ -134,6 +143,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    check_output_file(args.out)
     dataset = _load(args.dataset_id)
     domain = _domain(dataset)
     if domain not in PLOTTERS:
@@ -144,7 +154,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def _add_generator_options(p: argparse.ArgumentParser, default_id: str) -> None:
     """The options every dataset generator takes."""
-    p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (default: 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the whole dataset (default: 0)")
     p.add_argument("--dataset-id", default=default_id, help=f"Minari id (default: {default_id})")
     p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default: 1)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")

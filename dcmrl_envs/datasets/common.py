@@ -161,10 +161,50 @@ def check_writable(dataset_id: str, overwrite: bool) -> None:
     check_dataset_id(dataset_id)
     if dataset_exists(dataset_id) and not overwrite:
         raise FileExistsError(f"dataset {dataset_id!r} already exists; pass --overwrite to replace it")
+    root = datasets_root()
+    root.mkdir(parents=True, exist_ok=True)  # a read-only disk or a root under a file: an OSError now, not after hours
+    probe = root / f"{TMP_PREFIX}{os.getpid()}-probe"
+    probe.mkdir(exist_ok=True)
+    probe.rmdir()
+
+
+def die_with_parent() -> None:
+    """Make this (worker) process exit when its parent dies, even by ``kill -9``.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; elsewhere a daemon thread polls ``os.getppid()``.
+    Either way a parent that died before this call is noticed at once.
+    """
+    import signal
+    import sys
+    import threading
+
+    parent = mp.parent_process()
+    parent_pid = parent.pid if parent is not None else os.getppid()
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:  # the parent is already gone
+        os._exit(1)
+    if not armed:
+
+        def watch() -> None:
+            while True:
+                time.sleep(1.0)
+                if os.getppid() != parent_pid:
+                    os._exit(1)
+
+        threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _worker_init(build: Callable[[], Any]) -> None:
     global _WORKER_STATE  # one per worker process, built once by its initializer
+    die_with_parent()
     _WORKER_STATE = build()
 
 
@@ -335,6 +375,7 @@ def write_minari_dataset(
     root = datasets_root()
     final = root / dataset_id
     remove_stale_tmp_dirs()
+    check_free_space(root, episodes)
     tmp_root = root / f"{TMP_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
     tmp_root.mkdir(parents=True)
     try:
@@ -384,6 +425,26 @@ def write_minari_dataset(
     finally:
         shutil.rmtree(tmp_root, ignore_errors=True)
     return final
+
+
+def check_free_space(root: Path, episodes: Sequence[Episode]) -> None:
+    """Refuse, with an ``OSError(ENOSPC)`` naming ``root``, a write the disk has no room for.
+
+    HDF5 does not fail cleanly on a full disk (error stacks, then a crash that leaves the temporary
+    folder), so the size is checked first: the arrays' bytes (rewards as float64) and 10% plus 1 MB.
+    """
+    import errno
+
+    need = sum(
+        ep.observations.nbytes + ep.actions.nbytes + ep.terminations.nbytes + ep.truncations.nbytes + 8 * len(ep)
+        for ep in episodes
+    )
+    need = int(need * 1.1) + (1 << 20)
+    free = shutil.disk_usage(root).free
+    if free < need:
+        raise OSError(
+            errno.ENOSPC, f"No space left on device: the dataset needs about {need / 1e6:.1f} MB, {free / 1e6:.1f} MB are free", str(root)
+        )
 
 
 def _pid_alive(pid: int) -> bool:
