@@ -19,12 +19,13 @@ success``, and ``subtasks`` in the kitchen: one row per training episode).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from collections.abc import Sequence
 from typing import Any, Optional
 
-from dcmrl_envs.argtypes import OneLineParser, describe_os_error, device, non_negative_int, positive_float, positive_int, quiet_notices, seed
+from dcmrl_envs.argtypes import OneLineParser, describe_os_error, device, non_negative_int, one_line, positive_float, positive_int, quiet_notices, seed
 
 
 def _domain_of(name: str) -> str:
@@ -95,6 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dataset", required=True, help="Minari dataset id, e.g. dcmrl/maze-planner-v0")
     p.add_argument("--domain", choices=("maze", "kitchen"), default=None, help="default: guessed from the dataset id")
     p.add_argument("--config", default=None, help="JSON/YAML SkillConfig file; overrides --preset")
+    p.add_argument("--epochs", type=positive_float, default=None, help="training epochs (default: the preset's or the config file's)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint (a larger training length continues a finished run)")
     _add_common(p)
 
@@ -147,6 +149,8 @@ def _pretrain(args: argparse.Namespace) -> int:
 
     domain = args.domain or _domain_of(args.dataset)
     config = load_config(SkillConfig, args.config) if args.config else skill_preset(args.preset, domain)
+    if args.epochs is not None:
+        config = dataclasses.replace(config, epochs=args.epochs)
     result = pretrain_skills(
         config, args.dataset, args.out, seed=args.seed, device=args.device, resume=args.resume, progress_bar=not args.no_progress
     )
@@ -336,7 +340,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if args.command == "evaluate" and args.evaluate == "skills":
             return _evaluate_skills(args)
     except (FileExistsError, CheckpointError, ConfigError, DatasetError, FileNotFoundError, ValueError) as err:
-        print(f"{name}: error: {err}", file=sys.stderr)
+        print(f"{name}: error: {one_line(err)}", file=sys.stderr)
         return 2
     except ImportError as err:
         print(f'{name}: error: a dependency is missing ({err}); pip install "dcmrl[agent]"', file=sys.stderr)

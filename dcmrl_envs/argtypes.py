@@ -121,3 +121,8 @@ def check_output_file(path: str) -> Path:
         raise ValueError(f"--out {path!r} is a folder; give a file name, e.g. {out / 'picture.png'}")
     out.parent.mkdir(parents=True, exist_ok=True)
     return out
+
+
+def one_line(message: object) -> str:
+    """``message`` on one line: its lines joined (a YAML parser's error spans several)."""
+    return " ".join(line.strip() for line in str(message).splitlines() if line.strip())

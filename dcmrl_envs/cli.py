@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Optional
 
-from dcmrl_envs.argtypes import OneLineParser, check_output_file, describe_os_error, positive_int, quiet_notices, seed
+from dcmrl_envs.argtypes import OneLineParser, check_output_file, describe_os_error, one_line, positive_int, quiet_notices, seed
 from dcmrl_envs.registration import MAZE_IDS
 
 
@@ -159,7 +159,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         return int(args.func(args))
     except (ValueError, FileNotFoundError, FileExistsError) as err:
-        print(f"dcmrl-datasets {args.command}: error: {err}", file=sys.stderr)
+        print(f"dcmrl-datasets {args.command}: error: {one_line(err)}", file=sys.stderr)
         return 2
     except OSError as err:  # a full or read-only disk, a path under a file, no permission...
         print(f"dcmrl-datasets {args.command}: error: {describe_os_error(err)}", file=sys.stderr)
