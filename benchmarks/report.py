@@ -30,6 +30,7 @@ from typing import Any, Optional
 import numpy as np
 
 from benchmarks.stages import DONE, PLAN, RUN, STAGE
+from dcmrl_envs.argtypes import OneLineParser, positive_int, seed
 from benchmarks.stats import bootstrap_ci, iqm, smooth, value_at
 
 CHECKPOINTS = (20, 50, 100, 200, 500)
@@ -301,10 +302,10 @@ def plot_meta_training(out: Path, window: int) -> Optional[Path]:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(prog="python -m benchmarks.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", help="the output folder of python -m benchmarks.run")
-    parser.add_argument("--window", type=int, default=10, help="episodes each run's score is smoothed over (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
+    parser.add_argument("--window", type=positive_int, default=10, help="episodes each run's score is smoothed over (default 10)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the bootstrap (default 0)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     if not out.is_dir():
@@ -334,5 +335,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     return 0
 
 
+def _main(argv: Optional[Sequence[str]] = None) -> int:
+    try:
+        return main(argv)
+    except OSError as err:  # a full or read-only disk while writing the tables and plots
+        from dcmrl_envs.argtypes import describe_os_error
+
+        print(f"benchmarks.report: error: {describe_os_error(err)}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(_main())

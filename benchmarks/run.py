@@ -31,8 +31,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Optional
 
-from benchmarks.stages import DONE, FAILED, PLAN, STAGE, Stage, plan, run_stage, write_json_atomic
+from benchmarks.stages import DONE, FAILED, PLAN, STAGE, Stage, check_plan, plan, run_stage, write_json_atomic
 from benchmarks.suite import SuiteError, load_suite
+from dcmrl_envs.argtypes import OneLineParser, describe_os_error, positive_float, positive_int
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -175,15 +176,15 @@ def execute(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m benchmarks.run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("suite", help="a suite name (benchmarks/suites/NAME.yaml) or a path to a suite file")
     parser.add_argument("--out", default=None, help="output folder (default: runs/benchmarks/SUITE)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local", help="where stages run (default: local)")
-    parser.add_argument("--workers", type=int, default=1, help="stages at a time (default: 1, in this process)")
+    parser.add_argument("--workers", type=positive_int, default=1, help="stages at a time (default: 1, in this process)")
     parser.add_argument("--address", default=None, help="Ray cluster address (auto or HOST:PORT); default: a local Ray")
-    parser.add_argument("--cpus-per-trial", type=float, default=1.0, help="CPUs per stage; also torch's threads (default: 1)")
+    parser.add_argument("--cpus-per-trial", type=positive_float, default=1.0, help="CPUs per stage; also torch's threads (default: 1)")
     parser.add_argument("--gpus-per-trial", type=float, default=0.0, help="GPUs per stage, Ray only (default: 0)")
     parser.add_argument("--no-resume", action="store_true", help="delete the output folder first and run everything")
     parser.add_argument("--dry-run", action="store_true", help="list the stages and whether they are done; run nothing")
@@ -193,6 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    try:
+        return _main(argv)
+    except OSError as err:  # a full or read-only disk under --out, a path under a file...
+        print(f"benchmarks.run: error: {describe_os_error(err)}", file=sys.stderr)
+        return 2
+
+
+def _main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     if args.workers < 1 or args.cpus_per_trial <= 0 or args.gpus_per_trial < 0:
         print("benchmarks.run: error: --workers >= 1, --cpus-per-trial > 0, --gpus-per-trial >= 0", file=sys.stderr)
@@ -206,9 +215,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"benchmarks.run: error: {err}", file=sys.stderr)
         return 2
     out = Path(args.out or f"runs/benchmarks/{suite.name}").resolve()
+    if out.exists() and not out.is_dir():
+        print(f"benchmarks.run: error: --out {out} is a file, not a folder", file=sys.stderr)
+        return 2
+    stages = plan(suite)
+    problems = check_plan(stages, out)  # every stage's arguments, before any stage runs (or anything is deleted)
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        print(f"benchmarks.run: error: {args.suite}: {problems[0]}{more}", file=sys.stderr)
+        return 2
     if args.no_resume and out.exists():
         shutil.rmtree(out)
-    stages = plan(suite)
     if args.dry_run:
         for s in stages:
             state = "done" if (out / s.dir / DONE).exists() else "failed" if (out / s.dir / FAILED).exists() else "todo"

@@ -146,6 +146,79 @@ def _set_env(name: str, value: Optional[str]) -> Optional[str]:
     return old
 
 
+def stage_command(
+    config: dict[str, Any], stage_dir: str, input_dirs: dict[str, str], threads: int = 0, resume: bool = False
+) -> tuple[str, list[str]]:
+    """The command line a stage runs: ``("dcmrl-datasets" | "dcmrl", argv)`` (its ``--out`` is ``stage_dir/run``)."""
+    run = Path(stage_dir) / RUN
+    kind = config["kind"]
+    common = ["--seed", str(config.get("seed", 0)), "--out", str(run), "--no-progress"]
+    if threads:
+        common += ["--threads", str(threads)]
+    if resume:
+        common.append("--resume")
+    if kind == "dataset":
+        domain, options = config["domain"], config["options"]
+        argv = [domain, "--dataset-id", DATASET_IDS[domain], "--overwrite", "--no-progress"]
+        for name, value in options.items():
+            argv += [f"--{name.replace('_', '-')}", str(value)]
+        return "dcmrl-datasets", argv
+    if kind == "skills":
+        return "dcmrl", ["pretrain-skills", "--dataset", DATASET_IDS[config["domain"]], "--preset", config["preset"], *common]
+    if kind == "meta":
+        skills = str(Path(input_dirs["skills"]) / RUN)
+        argv = ["meta-train", "--env", config["env"], "--skills", skills, "--preset", config["preset"], *common]
+        if config["method"] == "simpl":
+            argv += ["--no-contrastive", "--no-gqvae"]
+        return "dcmrl", argv + list(config["args"])
+    if kind == "trial":
+        method = config["method"]
+        task = ["--env", config["env"], "--task", str(config["task"]), "--episodes", str(config["episodes"])]
+        if method == "sac":
+            return "dcmrl", ["baseline", "sac", *task, "--preset", config["preset"], *common, *config["args"]]
+        if method == "spirl":
+            skills = str(Path(input_dirs["skills"]) / RUN)
+            return "dcmrl", ["baseline", "spirl", *task, "--skills", skills, "--preset", config["preset"], *common, *config["args"]]
+        # a meta method's args went to its meta-training; adaptation follows the meta run's config
+        meta = str(Path(input_dirs["meta"]) / RUN)
+        condition = config["condition_episodes"]
+        task[-1] = str(config["episodes"] - condition)  # the same budget: conditioning episodes count
+        return "dcmrl", ["adapt", "--meta", meta, *task, "--condition-episodes", str(condition), *common]
+    raise ValueError(f"unknown stage kind {kind!r}")
+
+
+def check_plan(stages: list[Stage], out: Path) -> list[str]:
+    """Every stage's command line parsed by its command's own parser, before any stage runs.
+
+    Returns one line per stage whose arguments its command would refuse (an unknown flag in a
+    method's ``args``, a bad dataset option...), naming the stage.
+    """
+    import contextlib
+    import io
+
+    from dcmrl_agent.cli import build_parser as agent_parser
+    from dcmrl_envs.cli import build_parser as envs_parser
+
+    parsers = {"dcmrl": agent_parser(), "dcmrl-datasets": envs_parser()}
+    by_key = {s.key: s for s in stages}
+    problems = []
+    for stage in stages:
+        inputs = {by_key[d].kind: str(out / by_key[d].dir) for d in stage.deps}
+        try:
+            prog, argv = stage_command(stage.config, str(out / stage.dir), inputs, threads=1)
+        except (KeyError, ValueError) as err:
+            problems.append(f"stage {stage.label}: {err}")
+            continue
+        stderr = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
+                parsers[prog].parse_args(argv)
+        except SystemExit:
+            message = stderr.getvalue().strip().splitlines()
+            problems.append(f"stage {stage.label}: {prog} refuses its arguments: {message[-1] if message else ' '.join(argv)}")
+    return problems
+
+
 def run_stage(config: dict[str, Any], stage_dir: str, input_dirs: dict[str, str], threads: int = 0) -> dict[str, Any]:
     """Run one stage into ``stage_dir`` (its command writes into ``stage_dir/run``).
 
@@ -162,44 +235,12 @@ def run_stage(config: dict[str, Any], stage_dir: str, input_dirs: dict[str, str]
     resumable = kind != "dataset"  # skills, meta-training and every trial continue from their checkpoints
     if run.exists() and not resumable:
         shutil.rmtree(run)  # an interrupted earlier attempt: start it over
-    common = ["--seed", str(config.get("seed", 0)), "--out", str(run), "--no-progress"]
-    if threads:
-        common += ["--threads", str(threads)]
-    if resumable and run.exists():
-        common.append("--resume")
+    prog, argv = stage_command(config, stage_dir, input_dirs, threads, resume=resumable and run.exists())
     minari_dir = str((Path(input_dirs.get("dataset", stage_dir)) / "minari").resolve())
     old = _set_env("MINARI_DATASETS_PATH", minari_dir)
     try:
-        if kind == "dataset":
-            domain, options = config["domain"], config["options"]
-            argv = [domain, "--dataset-id", DATASET_IDS[domain], "--overwrite", "--no-progress"]
-            for name, value in options.items():
-                argv += [f"--{name.replace('_', '-')}", str(value)]
-            _call(envs_main, argv, f"dcmrl-datasets {domain}")
-        elif kind == "skills":
-            _call(agent_main, ["pretrain-skills", "--dataset", DATASET_IDS[config["domain"]], "--preset", config["preset"], *common], "pretrain-skills")
-        elif kind == "meta":
-            skills = str(Path(input_dirs["skills"]) / RUN)
-            argv = ["meta-train", "--env", config["env"], "--skills", skills, "--preset", config["preset"], *common]
-            if config["method"] == "simpl":
-                argv += ["--no-contrastive", "--no-gqvae"]
-            _call(agent_main, argv + list(config["args"]), "meta-train")
-        elif kind == "trial":
-            method = config["method"]
-            task = ["--env", config["env"], "--task", str(config["task"]), "--episodes", str(config["episodes"])]
-            if method == "sac":
-                argv = ["baseline", "sac", *task, "--preset", config["preset"], *common, *config["args"]]
-            elif method == "spirl":
-                skills = str(Path(input_dirs["skills"]) / RUN)
-                argv = ["baseline", "spirl", *task, "--skills", skills, "--preset", config["preset"], *common, *config["args"]]
-            else:  # a meta method's args went to its meta-training; adaptation follows the meta run's config
-                meta = str(Path(input_dirs["meta"]) / RUN)
-                condition = config["condition_episodes"]
-                task[-1] = str(config["episodes"] - condition)  # the same budget: conditioning episodes count
-                argv = ["adapt", "--meta", meta, *task, "--condition-episodes", str(condition), *common]
-            _call(agent_main, argv, f"{method} trial")
-        else:
-            raise ValueError(f"unknown stage kind {kind!r}")
+        what = {"dataset": f"dcmrl-datasets {config.get('domain')}", "skills": "pretrain-skills", "meta": "meta-train"}
+        _call(envs_main if prog == "dcmrl-datasets" else agent_main, argv, what.get(kind, f"{config.get('method')} trial"))
     finally:
         _set_env("MINARI_DATASETS_PATH", old)
     return {"seconds": time.perf_counter() - t0}

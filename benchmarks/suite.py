@@ -115,6 +115,28 @@ def _env_id(value: Any, name: str, domain: str) -> str:
     return value
 
 
+def family_size(env_id: str) -> int:
+    """The number of tasks in the family of a dcmrl env id (no env is built)."""
+    import dcmrl_envs
+
+    if env_id in dcmrl_envs.MAZE_IDS:
+        from dcmrl_envs.maze.families import family_goals
+
+        return len(family_goals(dcmrl_envs.MAZE_IDS[env_id]))
+    from dcmrl_envs.kitchen.families import family_tasks
+
+    return len(family_tasks(dcmrl_envs.KITCHEN_IDS[env_id]))
+
+
+def _task_ids(value: Any, name: str, env: str) -> tuple[int, ...]:
+    tasks = _int_list(value, name)
+    n = family_size(env)
+    bad = [t for t in tasks if t >= n]
+    if bad:
+        raise SuiteError(f"field '{name}' lists task(s) {bad}, but {env} has {n} tasks (0..{n - 1})")
+    return tasks
+
+
 def _method(entry: Any, k: int, domain: str) -> Method:
     where = f"methods[{k}]"
     if isinstance(entry, str):
@@ -170,10 +192,10 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
                 if not isinstance(t, dict):
                     raise SuiteError(f"field 'targets[{k}]' must be a mapping with 'env' and 'tasks'")
                 env = _env_id(_need(t, "env", str, f"targets[{k}]."), f"targets[{k}].env", domain)
-                targets.append(Target(env, _int_list(t.get("tasks"), f"targets[{k}].tasks")))
+                targets.append(Target(env, _task_ids(t.get("tasks"), f"targets[{k}].tasks", env)))
         else:
             env = _env_id(_need(data, "target_env", str), "target_env", domain)
-            targets = [Target(env, _int_list(data.get("tasks"), "tasks"))]
+            targets = [Target(env, _task_ids(data.get("tasks"), "tasks", env))]
         seeds = _int_list(data.get("seeds"), "seeds")
         episodes = _need(data, "episodes", int)
         if episodes < 1:
@@ -182,8 +204,8 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         if not isinstance(condition, int) or isinstance(condition, bool) or not 0 <= condition < episodes:
             raise SuiteError(f"field 'condition_episodes' must be an integer in [0, episodes), got {condition!r}")
         skills_seed = data.get("skills_seed", 0)
-        if not isinstance(skills_seed, int) or isinstance(skills_seed, bool):
-            raise SuiteError(f"field 'skills_seed' must be an integer, got {skills_seed!r}")
+        if not isinstance(skills_seed, int) or isinstance(skills_seed, bool) or skills_seed < 0:
+            raise SuiteError(f"field 'skills_seed' must be a non-negative integer, got {skills_seed!r}")
         meta_seed = data.get("meta_seed")
         if meta_seed is not None and (not isinstance(meta_seed, int) or isinstance(meta_seed, bool) or meta_seed < 0):
             raise SuiteError(f"field 'meta_seed' must be a non-negative integer, got {meta_seed!r}")
@@ -225,8 +247,12 @@ def load_suite(name_or_path: str) -> Suite:
     if not path.exists():
         known = sorted(p.stem for p in SUITES_DIR.glob("*.yaml"))
         raise SuiteError(f"no suite {name_or_path!r}: not a file, and not one of {', '.join(known)}")
+    if not path.is_file():
+        raise SuiteError(f"{path} is not a suite file (a folder?)")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
-        raise SuiteError(f"{path}: not valid YAML: {err}") from None
+        raise SuiteError(f"{path}: not valid YAML: {' '.join(str(err).split())}") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SuiteError(f"{path}: cannot be read: {err}") from None
     return parse_suite(data, source=str(path))

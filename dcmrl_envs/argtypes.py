@@ -126,3 +126,19 @@ def check_output_file(path: str) -> Path:
 def one_line(message: object) -> str:
     """``message`` on one line: its lines joined (a YAML parser's error spans several)."""
     return " ".join(line.strip() for line in str(message).splitlines() if line.strip())
+
+
+def int_at_least(low: int, why: str = "") -> Callable[[str], int]:
+    """An integer >= ``low``; ``why`` (e.g. "shorter episodes are dropped") is added to the error."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}{f' ({why})' if why else ''}, got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {low}"
+    return parse

@@ -284,3 +284,39 @@ def test_report_reads_only_the_latest_plan(tmp_path):
     (out / PLAN).write_text(json.dumps({"stages": ["trial/sac/a-2"]}))
     runs = load_runs(out)
     assert [r["folder"].name for r in runs] == ["a-2"] and stale_stages(out) == ["trial/sac/a-1"]
+
+
+# ---------------------------------------------------------------------------------------------- plan validation
+def test_task_ids_are_checked_against_the_family_size():
+    with pytest.raises(SuiteError, match=r"'tasks' lists task\(s\) \[12\], but DCMRLMaze-target-v0 has 10 tasks \(0..9\)"):
+        parse_suite({**SMALL, "tasks": [0, 12]})
+    targets = [{"env": "DCMRLMaze-target-v0", "tasks": [9]}, {"env": "DCMRLMaze-top-target-v0", "tasks": [40]}]
+    data = {k: v for k, v in SMALL.items() if k not in ("target_env", "tasks")}
+    with pytest.raises(SuiteError, match=r"targets\[1\].tasks"):
+        parse_suite({**data, "targets": targets})
+
+
+@pytest.mark.parametrize(
+    "change, needle",
+    [
+        ({"tasks": [12]}, "has 10 tasks"),
+        ({"methods": [{"name": "x", "method": "dcmrl", "args": ["--no-such-flag"]}]}, "meta/x-seed0"),
+        ({"methods": [{"name": "y", "method": "sac", "args": ["--episodes", "-1"]}]}, "argument --episodes"),
+        ({"dataset": {"preset": "huge"}}, "dcmrl-datasets refuses its arguments"),
+        ({"dataset": {"preset": "smoke", "max_episode_steps": 5}}, "--max-episode-steps: expected an integer >= 21"),
+    ],
+)
+def test_a_bad_stage_is_refused_before_any_stage_runs(change, needle, tmp_path, monkeypatch, capsys):
+    ran = []
+    monkeypatch.setattr(runner, "run_stage", lambda *a, **k: ran.append(a))
+    out = tmp_path / "out"
+    assert runner.main([write_suite(tmp_path, {**SMALL, **change}), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert ran == [] and not out.exists()
+
+
+def test_runner_out_is_a_file(tmp_path, capsys):
+    (tmp_path / "f").write_text("x")
+    assert runner.main([write_suite(tmp_path, SMALL), "--out", str(tmp_path / "f"), "--no-progress"]) == 2
+    assert "is a file" in capsys.readouterr().err

@@ -80,12 +80,14 @@ def test_check_names_a_missing_data_file(tiny, capsys):
 @pytest.mark.parametrize(
     "argv, needle",
     [
-        (["maze", "--episodes", "3", "--max-episode-steps", "5"], "--max-episode-steps must be more than 20"),
-        (["kitchen", "--episodes", "1", "--max-episode-steps", "5"], "--max-episode-steps must be at least 10"),
+        (["maze", "--episodes", "3", "--max-episode-steps", "5"], "--max-episode-steps: expected an integer >= 21 (episodes shorter than 20"),
+        (["kitchen", "--episodes", "1", "--max-episode-steps", "5"], "--max-episode-steps: expected an integer >= 10"),
     ],
 )
 def test_settings_are_named_by_their_flag(argv, needle, datasets, capsys):
-    assert main([*argv, "--no-progress"]) == 2
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--no-progress"])
+    assert exc.value.code == 2
     err = one_error_line(capsys, needle)
     assert "min_episode_steps" not in err and "max_episode_steps" not in err
 

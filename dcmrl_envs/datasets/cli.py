@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from dcmrl_envs.argtypes import check_output_file, float_in, positive_int, seed
+from dcmrl_envs.argtypes import check_output_file, float_in, int_at_least, positive_int, seed
 from dcmrl_envs.maze.families import family_names
 
 
@@ -73,11 +73,6 @@ def print_summary(path: Path, summary: Any) -> None:
 def cmd_maze(args: argparse.Namespace) -> int:
     from dcmrl_envs.datasets.maze import PRESETS, MazeDatasetConfig, generate_maze_dataset
 
-    shortest = MazeDatasetConfig.min_episode_steps
-    if args.max_episode_steps <= shortest:
-        raise ValueError(
-            f"--max-episode-steps must be more than {shortest} (shorter episodes are dropped), got {args.max_episode_steps}"
-        )
     size = {"episodes": args.episodes} if args.episodes else {"steps": args.steps} if args.steps else PRESETS[args.preset]
     cfg = MazeDatasetConfig(
         **size,
@@ -96,8 +91,6 @@ def cmd_maze(args: argparse.Namespace) -> int:
 def cmd_kitchen(args: argparse.Namespace) -> int:
     from dcmrl_envs.datasets.kitchen import KitchenDatasetConfig, generate_kitchen_dataset
 
-    if args.max_episode_steps < 10:
-        raise ValueError(f"--max-episode-steps must be at least 10, got {args.max_episode_steps}")
     cfg = KitchenDatasetConfig(
         episodes=args.episodes,
         seed=args.seed,
@@ -163,7 +156,7 @@ def _add_generator_options(p: argparse.ArgumentParser, default_id: str) -> None:
 
 def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     """Add ``maze``, ``kitchen``, ``check`` and ``plot`` to the ``dcmrl-datasets`` parser."""
-    from dcmrl_envs.datasets.maze import DEFAULT_DATASET_ID, PRESETS
+    from dcmrl_envs.datasets.maze import DEFAULT_DATASET_ID, PRESETS, MazeDatasetConfig
 
     p = sub.add_parser(
         "maze",
@@ -181,7 +174,8 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     size.add_argument("--steps", type=positive_int, help="keep episodes until at least this many steps")
     _add_generator_options(p, DEFAULT_DATASET_ID)
     p.add_argument("--action-noise", type=float_in(0.0, 2.0), default=0.5, help="std of the Gaussian action noise (default: 0.5)")
-    p.add_argument("--max-episode-steps", type=positive_int, default=1000, help="time limit per episode (default: 1000)")
+    shortest = MazeDatasetConfig.min_episode_steps
+    p.add_argument("--max-episode-steps", type=int_at_least(shortest + 1, f"episodes shorter than {shortest} steps are dropped"), default=1000, help="time limit per episode (default: 1000)")
     p.add_argument(
         "--exclude-families",
         nargs="*",
@@ -206,7 +200,7 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=positive_int, default=600, help="number of episodes (default: 600)")
     _add_generator_options(p, KITCHEN_ID)
     p.add_argument("--action-noise", type=float_in(0.0, 1.0), default=0.1, help="std of the Gaussian action noise (default: 0.1)")
-    p.add_argument("--max-episode-steps", type=positive_int, default=900, help="time limit per episode (default: 900)")
+    p.add_argument("--max-episode-steps", type=int_at_least(10), default=900, help="time limit per episode (default: 900)")
     p.add_argument("--no-randomize", action="store_true", help="switch off the expert's start-pose/waypoint/speed randomisation")
     p.set_defaults(func=cmd_kitchen)
 
