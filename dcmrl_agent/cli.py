@@ -340,7 +340,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if args.command == "evaluate" and args.evaluate == "skills":
             return _evaluate_skills(args)
     except (FileExistsError, CheckpointError, ConfigError, DatasetError, FileNotFoundError, ValueError) as err:
-        print(f"{name}: error: {one_line(err)}", file=sys.stderr)
+        text = describe_os_error(err) if isinstance(err, OSError) else str(err)
+        print(f"{name}: error: {one_line(text)}", file=sys.stderr)
         return 2
     except ImportError as err:
         print(f'{name}: error: a dependency is missing ({err}); pip install "dcmrl[agent]"', file=sys.stderr)

@@ -110,6 +110,7 @@ def describe_os_error(err: OSError) -> str:
         errno.EROFS: "; the file system is read-only: pick another --out",
         errno.EACCES: "; no permission: pick another --out",
         errno.ENOTDIR: "; a part of the path is a file, not a folder",
+        errno.EEXIST: "; a file is in the way of a folder",
     }.get(err.errno or 0, "")
     return f"{err.strerror}: {paths}{hint}"
 

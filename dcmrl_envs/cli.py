@@ -159,7 +159,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         return int(args.func(args))
     except (ValueError, FileNotFoundError, FileExistsError) as err:
-        print(f"dcmrl-datasets {args.command}: error: {one_line(err)}", file=sys.stderr)
+        text = describe_os_error(err) if isinstance(err, OSError) else str(err)
+        print(f"dcmrl-datasets {args.command}: error: {one_line(text)}", file=sys.stderr)
         return 2
     except OSError as err:  # a full or read-only disk, a path under a file, no permission...
         print(f"dcmrl-datasets {args.command}: error: {describe_os_error(err)}", file=sys.stderr)

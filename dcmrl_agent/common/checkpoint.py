@@ -125,6 +125,8 @@ def load_config_json(directory: str | os.PathLike[str]) -> dict[str, Any]:
         CheckpointError: the file is missing or is not valid JSON.
     """
     path = os.path.join(os.fspath(directory), CONFIG_NAME)
+    if not os.path.isdir(directory):
+        raise CheckpointError(f"no run directory at {os.fspath(directory)!r} (no config.json: the folder does not exist)")
     if not os.path.isfile(path):
         raise CheckpointError(f"no {CONFIG_NAME} in {os.fspath(directory)!r}; is it a run directory?")
     try:
