@@ -30,8 +30,8 @@ from typing import Any, Optional
 import numpy as np
 
 from benchmarks.stages import DONE, PLAN, RUN, STAGE
-from dcmrl_envs.argtypes import OneLineParser, positive_int, seed
 from benchmarks.stats import bootstrap_ci, iqm, smooth, value_at
+from dcmrl_envs.argtypes import OneLineParser, positive_int, seed
 
 CHECKPOINTS = (20, 50, 100, 200, 500)
 REFERENCE_COLOURS = {"SiMPL": "black", "SPiRL": "saddlebrown", "SAC": "gray"}

@@ -85,7 +85,10 @@ class PoolExecutor:
     """A spawn process pool whose workers are terminated, not orphaned, when the run is interrupted."""
 
     def __init__(self, workers: int) -> None:
-        self.pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+        from dcmrl_envs.datasets.common import die_with_parent
+
+        # a `kill -9` of the runner takes its workers (and theirs) with it
+        self.pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=die_with_parent)
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
         return self.pool.submit(fn, *args)

@@ -25,7 +25,17 @@ import sys
 from collections.abc import Sequence
 from typing import Any, Optional
 
-from dcmrl_envs.argtypes import OneLineParser, describe_os_error, device, non_negative_int, one_line, positive_float, positive_int, quiet_notices, seed
+from dcmrl_envs.argtypes import (
+    OneLineParser,
+    describe_os_error,
+    device,
+    non_negative_int,
+    one_line,
+    positive_float,
+    positive_int,
+    quiet_notices,
+    seed,
+)
 
 
 def _domain_of(name: str) -> str:

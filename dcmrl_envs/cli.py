@@ -16,7 +16,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Optional
 
-from dcmrl_envs.argtypes import OneLineParser, check_output_file, describe_os_error, one_line, positive_int, quiet_notices, seed
+from dcmrl_envs.argtypes import (
+    OneLineParser,
+    check_output_file,
+    describe_os_error,
+    one_line,
+    positive_int,
+    quiet_notices,
+    seed,
+)
 from dcmrl_envs.registration import MAZE_IDS
 
 
