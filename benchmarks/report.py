@@ -57,6 +57,8 @@ import numpy as np
 from benchmarks import stats
 from benchmarks.stages import DONE, PLAN, RUN, STAGE
 from benchmarks.suite import META_METHODS
+from dcmrl_envs.argtypes import OneLineParser, positive_int
+from dcmrl_envs.argtypes import seed as seed_arg
 
 CHECKPOINTS = (30, 50, 100, 200, 500)
 POI_EPISODES = ("final", 50)  # where the probability of improvement is given
@@ -664,15 +666,15 @@ def write_report(runs: list[dict[str, Any]], out: Path, window: int = 10, seed: 
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(prog="python -m benchmarks.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", nargs="?", help="the output folder of python -m benchmarks.run")
     parser.add_argument("--from-tidy", metavar="CSV", default=None, help="rebuild the report from a results_tidy.csv instead")
     parser.add_argument("--out", dest="dest", metavar="DIR", default=None,
                         help="where the report goes (default: OUT, or the folder of --from-tidy's file)")
     parser.add_argument("--suite", default=None, help="with --from-tidy: the suite, to fill a missing meta_seed column")
-    parser.add_argument("--window", type=int, default=10, help="episodes each run's score is smoothed over (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every bootstrap (default 0)")
-    parser.add_argument("--reps", type=int, default=None,
+    parser.add_argument("--window", type=positive_int, default=10, help="episodes each run's score is smoothed over (default 10)")
+    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of every bootstrap (default 0)")
+    parser.add_argument("--reps", type=positive_int, default=None,
                         help=f"bootstrap replications (default {stats.REPS} for the table, {stats.POI_REPS} for P(X > Y), "
                              f"{stats.CURVE_REPS} for curves and profiles)")
     args = parser.parse_args(argv)
@@ -719,5 +721,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     return 0
 
 
+def _main(argv: Optional[Sequence[str]] = None) -> int:
+    try:
+        return main(argv)
+    except OSError as err:  # a full or read-only disk while writing the tables and plots
+        from dcmrl_envs.argtypes import describe_os_error
+
+        print(f"benchmarks.report: error: {describe_os_error(err)}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(_main())

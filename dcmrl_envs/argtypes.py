@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import errno
 from collections.abc import Callable
+from pathlib import Path
+from typing import NoReturn
 
 
 def positive_int(text: str) -> int:
@@ -30,4 +33,113 @@ def float_in(low: float, high: float) -> Callable[[str], float]:
         return value
 
     parse.__name__ = f"number in [{low}, {high}]"
+    return parse
+
+
+def non_negative_int(text: str) -> int:
+    """An integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
+def seed(text: str) -> int:
+    """A random seed: an integer in ``[0, 2**32)``."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {text!r}") from None
+    if not 0 <= value < 2**32:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {value}")
+    return value
+
+
+def device(text: str) -> str:
+    """A torch device name: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``."""
+    kind, _, index = text.partition(":")
+    if text in ("auto", "cpu", "cuda", "mps") or (kind == "cuda" and index.isdigit()):
+        return text
+    raise argparse.ArgumentTypeError(f"expected auto, cpu, cuda, cuda:N or mps, got {text!r}")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line (``PROG: error: ...; see PROG --help``), exit status 2.
+
+    Subcommand parsers made by ``add_subparsers`` are of the same class.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def quiet_notices() -> None:
+    """Drop the notice that ``import gymnasium_robotics`` prints to stderr (about AdroitHand envs dcmrl never uses).
+
+    Called by the command lines first, so that an error is the one line on stderr.
+    """
+    try:
+        import farama_notifications
+    except ImportError:
+        return
+    farama_notifications.notifications.pop("gymnasium_robotics", None)
+
+
+def describe_os_error(err: OSError) -> str:
+    """One line for an ``OSError``: what failed, on which path, and what to do for a full or read-only disk."""
+    if not (err.strerror and err.filename):
+        return str(err)
+    paths = f"{err.filename}" + (f" -> {err.filename2}" if err.filename2 else "")
+    hint = {
+        errno.ENOSPC: "; the disk is full: free some space or pick another --out",
+        errno.EDQUOT: "; the disk quota is exceeded: free some space or pick another --out",
+        errno.EROFS: "; the file system is read-only: pick another --out",
+        errno.EACCES: "; no permission: pick another --out",
+        errno.ENOTDIR: "; a part of the path is a file, not a folder",
+        errno.EEXIST: "; a file is in the way of a folder",
+    }.get(err.errno or 0, "")
+    return f"{err.strerror}: {paths}{hint}"
+
+
+def check_output_file(path: str) -> Path:
+    """``path`` as a ``Path`` for an output file, its folder created: :class:`ValueError` if it is a folder."""
+    out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"--out {path!r} is a folder; give a file name, e.g. {out / 'picture.png'}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def one_line(message: object) -> str:
+    """``message`` on one line: its lines joined (a YAML parser's error spans several)."""
+    return " ".join(line.strip() for line in str(message).splitlines() if line.strip())
+
+
+def int_at_least(low: int, why: str = "") -> Callable[[str], int]:
+    """An integer >= ``low``; ``why`` (e.g. "shorter episodes are dropped") is added to the error."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}{f' ({why})' if why else ''}, got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {low}"
     return parse

@@ -11,25 +11,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from dcmrl_envs.argtypes import float_in, positive_int
+from dcmrl_envs.argtypes import check_output_file, float_in, int_at_least, positive_int, seed
 from dcmrl_envs.maze.families import family_names
 
 
 def _load(dataset_id: str) -> Any:
-    import minari
+    from dcmrl_envs.datasets.common import open_dataset
 
-    from dcmrl_envs.datasets.common import check_dataset_id, dataset_exists, datasets_root
-
-    check_dataset_id(dataset_id)
-    if not dataset_exists(dataset_id):
-        raise FileNotFoundError(
-            f"no dataset {dataset_id!r} under {datasets_root()} (set MINARI_DATASETS_PATH, or generate it first)"
-        )
-    return minari.load_dataset(dataset_id)
+    return open_dataset(dataset_id)
 
 
 def _domain(dataset: Any) -> str:
-    meta = dataset.storage.metadata.get("dcmrl")
+    meta = dataset.storage.metadata.get("dcmrl") if isinstance(dataset.storage.metadata, dict) else None
     if not isinstance(meta, dict) or "domain" not in meta:
         raise ValueError(f"{dataset.spec.dataset_id!r} is not a dcmrl dataset (no 'dcmrl' metadata)")
     return str(meta["domain"])
@@ -115,12 +108,27 @@ def cmd_kitchen(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reading(dataset_id: str, read: Callable[[], Any]) -> Any:
+    """``read()``, with a damaged episode in the dataset's HDF5 file turned into one line naming the file."""
+    from dcmrl_envs.datasets.common import DatasetFileError, _first_line, datasets_root
+
+    try:
+        return read()
+    except (OSError, KeyError, RuntimeError) as err:  # h5py's errors on a corrupt file
+        if isinstance(err, OSError) and err.filename and not str(err.filename).endswith(".hdf5"):
+            raise  # another file (the picture being written): the CLI names it
+        path = datasets_root() / dataset_id / "data" / "main_data.hdf5"
+        raise DatasetFileError(
+            f"{path} cannot be read, it is corrupt ({type(err).__name__}: {_first_line(err)}); regenerate the dataset with --overwrite"
+        ) from None
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     dataset = _load(args.dataset_id)
     domain = _domain(dataset)
     if domain not in CHECKERS:
         raise ValueError(f"no checks for domain {domain!r}; known: {', '.join(CHECKERS)}")
-    problems = CHECKERS[domain](dataset, args)
+    problems = _reading(args.dataset_id, lambda: CHECKERS[domain](dataset, args))
     if problems:
         shown = problems[:20]
         more = f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else ""
@@ -131,17 +139,18 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    check_output_file(args.out)
     dataset = _load(args.dataset_id)
     domain = _domain(dataset)
     if domain not in PLOTTERS:
         raise ValueError(f"no picture for domain {domain!r}; known: {', '.join(PLOTTERS)}")
-    print(f"wrote {PLOTTERS[domain](dataset, args)}")
+    print(f"wrote {_reading(args.dataset_id, lambda: PLOTTERS[domain](dataset, args))}")
     return 0
 
 
 def _add_generator_options(p: argparse.ArgumentParser, default_id: str) -> None:
     """The options every dataset generator takes."""
-    p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (default: 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the whole dataset (default: 0)")
     p.add_argument("--dataset-id", default=default_id, help=f"Minari id (default: {default_id})")
     p.add_argument("--workers", type=positive_int, default=1, help="parallel worker processes (default: 1)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")
@@ -150,7 +159,7 @@ def _add_generator_options(p: argparse.ArgumentParser, default_id: str) -> None:
 
 def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     """Add ``maze``, ``kitchen``, ``check`` and ``plot`` to the ``dcmrl-datasets`` parser."""
-    from dcmrl_envs.datasets.maze import DEFAULT_DATASET_ID, PRESETS
+    from dcmrl_envs.datasets.maze import DEFAULT_DATASET_ID, PRESETS, MazeDatasetConfig
 
     p = sub.add_parser(
         "maze",
@@ -168,7 +177,8 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     size.add_argument("--steps", type=positive_int, help="keep episodes until at least this many steps")
     _add_generator_options(p, DEFAULT_DATASET_ID)
     p.add_argument("--action-noise", type=float_in(0.0, 2.0), default=0.5, help="std of the Gaussian action noise (default: 0.5)")
-    p.add_argument("--max-episode-steps", type=positive_int, default=1000, help="time limit per episode (default: 1000)")
+    shortest = MazeDatasetConfig.min_episode_steps
+    p.add_argument("--max-episode-steps", type=int_at_least(shortest + 1, f"episodes shorter than {shortest} steps are dropped"), default=1000, help="time limit per episode (default: 1000)")
     p.add_argument(
         "--exclude-families",
         nargs="*",
@@ -196,7 +206,7 @@ def add_dataset_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--action-noise", type=float_in(0.0, 1.0), default=0.1, help="std of the Gaussian action noise (default: 0.1)")
     p.add_argument(
         "--max-episode-steps",
-        type=positive_int,
+        type=int_at_least(10),
         default=300,
         help="time limit per episode (default: 300, the kitchen tasks' 280 steps plus a margin)",
     )

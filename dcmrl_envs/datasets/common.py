@@ -94,6 +94,63 @@ def check_dataset_id(dataset_id: str) -> str:
     return dataset_id
 
 
+class DatasetFileError(ValueError):
+    """A dataset's files are missing, truncated or corrupt; the message names the file."""
+
+
+def open_dataset(dataset_id: str) -> Any:
+    """``minari.load_dataset(dataset_id)`` with every way it fails turned into one clear error naming the file.
+
+    Checks, before Minari reads anything, that the dataset's folder exists, that its
+    ``data/metadata.json`` is a JSON object and that its ``data/main_data.hdf5`` opens as HDF5.
+
+    Raises:
+        ValueError: a malformed id.
+        FileNotFoundError: no such dataset under the datasets root.
+        DatasetFileError: a missing, truncated or corrupt metadata or data file.
+    """
+    import minari
+
+    check_dataset_id(dataset_id)
+    root = datasets_root()
+    folder = root / dataset_id
+    if not folder.is_dir():
+        raise FileNotFoundError(
+            f"no dataset {dataset_id!r} under {root} (set MINARI_DATASETS_PATH, or generate it first)"
+        )
+    data = folder / "data"
+    meta_path = data / "metadata.json"
+    hint = "regenerate the dataset (with --overwrite) or copy it again"
+    if not meta_path.is_file():
+        raise DatasetFileError(f"dataset {dataset_id!r} has no {meta_path}; {hint}")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DatasetFileError(f"{meta_path} is not valid JSON ({err}); {hint}") from None
+    if not isinstance(meta, dict):
+        raise DatasetFileError(f"{meta_path} holds a JSON {type(meta).__name__}, not Minari's metadata (a JSON object); {hint}")
+    main = data / "main_data.hdf5"
+    if meta.get("data_format", "hdf5") == "hdf5":
+        if not main.is_file():
+            raise DatasetFileError(f"dataset {dataset_id!r} has no {main}; {hint}")
+        import h5py
+
+        try:
+            with h5py.File(main, "r"):
+                pass
+        except OSError as err:
+            raise DatasetFileError(f"{main} ({main.stat().st_size} bytes) is not a readable HDF5 file, truncated or corrupt ({_first_line(err)}); {hint}") from None
+    try:
+        return minari.load_dataset(dataset_id)
+    except Exception as err:  # Minari raises many types (KeyError, ValueError, OSError...) for damaged files
+        raise DatasetFileError(f"dataset {dataset_id!r} in {folder} cannot be loaded ({type(err).__name__}: {_first_line(err)}); {hint}") from None
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0][:200] if text else type(err).__name__
+
+
 def check_writable(dataset_id: str, overwrite: bool) -> None:
     """Refuse, before any work, a malformed id or an existing dataset without ``overwrite``.
 
@@ -104,10 +161,50 @@ def check_writable(dataset_id: str, overwrite: bool) -> None:
     check_dataset_id(dataset_id)
     if dataset_exists(dataset_id) and not overwrite:
         raise FileExistsError(f"dataset {dataset_id!r} already exists; pass --overwrite to replace it")
+    root = datasets_root()
+    root.mkdir(parents=True, exist_ok=True)  # a read-only disk or a root under a file: an OSError now, not after hours
+    probe = root / f"{TMP_PREFIX}{os.getpid()}-probe"
+    probe.mkdir(exist_ok=True)
+    probe.rmdir()
+
+
+def die_with_parent() -> None:
+    """Make this (worker) process exit when its parent dies, even by ``kill -9``.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; elsewhere a daemon thread polls ``os.getppid()``.
+    Either way a parent that died before this call is noticed at once.
+    """
+    import signal
+    import sys
+    import threading
+
+    parent = mp.parent_process()
+    parent_pid = parent.pid if parent is not None else os.getppid()
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:  # the parent is already gone
+        os._exit(1)
+    if not armed:
+
+        def watch() -> None:
+            while True:
+                time.sleep(1.0)
+                if os.getppid() != parent_pid:
+                    os._exit(1)
+
+        threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _worker_init(build: Callable[[], Any]) -> None:
     global _WORKER_STATE  # one per worker process, built once by its initializer
+    die_with_parent()
     _WORKER_STATE = build()
 
 
@@ -278,6 +375,7 @@ def write_minari_dataset(
     root = datasets_root()
     final = root / dataset_id
     remove_stale_tmp_dirs()
+    check_free_space(root, episodes)
     tmp_root = root / f"{TMP_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
     tmp_root.mkdir(parents=True)
     try:
@@ -327,6 +425,26 @@ def write_minari_dataset(
     finally:
         shutil.rmtree(tmp_root, ignore_errors=True)
     return final
+
+
+def check_free_space(root: Path, episodes: Sequence[Episode]) -> None:
+    """Refuse, with an ``OSError(ENOSPC)`` naming ``root``, a write the disk has no room for.
+
+    HDF5 does not fail cleanly on a full disk (error stacks, then a crash that leaves the temporary
+    folder), so the size is checked first: the arrays' bytes (rewards as float64) and 10% plus 1 MB.
+    """
+    import errno
+
+    need = sum(
+        ep.observations.nbytes + ep.actions.nbytes + ep.terminations.nbytes + ep.truncations.nbytes + 8 * len(ep)
+        for ep in episodes
+    )
+    need = int(need * 1.1) + (1 << 20)
+    free = shutil.disk_usage(root).free
+    if free < need:
+        raise OSError(
+            errno.ENOSPC, f"No space left on device: the dataset needs about {need / 1e6:.1f} MB, {free / 1e6:.1f} MB are free", str(root)
+        )
 
 
 def _pid_alive(pid: int) -> bool:
