@@ -38,6 +38,26 @@ from dcmrl_envs.argtypes import (
 )
 
 
+def _env_ids_text() -> str:
+    """The env ids and their task ids, for the ``--help`` epilogs (no env is built)."""
+    import dcmrl_envs
+    from dcmrl_envs.maze.families import family_goals
+
+    maze = [f"{i} (tasks 0..{len(family_goals(f)) - 1})" for i, f in dcmrl_envs.MAZE_IDS.items()]
+    kitchen = dcmrl_envs.benchmark("kitchen")
+    kit = [f"{kitchen.train_env_id} (tasks 0..{len(kitchen.train_tasks) - 1})", f"{kitchen.test_env_id} (tasks 0..{len(kitchen.test_tasks) - 1})"]
+    return "env ids:\n  " + "\n  ".join(maze + kit)
+
+
+PRESETS_TEXT = "presets: smoke (seconds, for tests), quick (CPU-sized, minutes to an hour), paper (the paper's settings)"
+
+
+def _help(sub: Any, name: str, help: str, description: str, examples: str, ids: bool = True) -> argparse.ArgumentParser:
+    """A subcommand whose ``--help`` has a description, examples, the presets and (``ids``) the env and task ids."""
+    epilog = "examples:\n" + examples.rstrip() + "\n\n" + PRESETS_TEXT + ("\n\n" + _env_ids_text() if ids else "")
+    return sub.add_parser(name, help=help, description=description, epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
 def _domain_of(name: str) -> str:
     return "kitchen" if "kitchen" in name.lower() else "maze"
 
@@ -82,13 +102,34 @@ def _meta_args(p: argparse.ArgumentParser, switches: bool) -> None:
 
 def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
     """Register ``meta-train``, ``adapt`` (on ``sub``) and ``simpl`` (on the ``baseline`` subparsers)."""
-    m = sub.add_parser("meta-train", help="DCMRL meta-training on a family of tasks (switches give the ablations and SiMPL)")
+    m = _help(
+        sub, "meta-train", "DCMRL meta-training on a family of tasks (switches give the ablations and SiMPL)",
+        "Meta-train DCMRL on the tasks of a training family with frozen pre-trained skills: a set-transformer task "
+        "encoder, a residual skill policy on the skill prior, twin Q-functions, the triplet loss on task contexts, "
+        "GQ-VAEs and goal-transition forcing, as the public DCMRL code (docs/fidelity.md). Writes config.json, "
+        "progress.csv (one row per epoch) and checkpoint.pt under --out; --resume continues exactly.",
+        "  dcmrl meta-train --env DCMRLMaze-train-v0 --skills runs/skills --preset quick --seed 0 --out runs/dcmrl\n"
+        "  dcmrl meta-train --env DCMRLMaze-train-v0 --skills pretrained:maze-skills --preset smoke --out /tmp/m\n"
+        "  dcmrl meta-train ... --no-contrastive --no-gqvae      # ablations\n"
+        "  dcmrl meta-train --env DCMRLKitchen-train-v0 --skills runs/kskills --print-config",
+    )  # fmt: skip
     _meta_args(m, switches=True)
-    s = baseline_sub.add_parser(
-        "simpl", help="SiMPL meta-training: DCMRL's code path with its additions off (triplet loss, GQ-VAEs, goal forcing)"
-    )
+    s = _help(
+        baseline_sub, "simpl", "SiMPL meta-training: DCMRL's code path with its additions off (triplet loss, GQ-VAEs, goal forcing)",
+        "Meta-train SiMPL (Nam et al. 2022) on a training family: the same code path as meta-train with DCMRL's "
+        "additions off. Adapt the result with dcmrl adapt.",
+        "  dcmrl baseline simpl --env DCMRLMaze-train-v0 --skills runs/skills --preset quick --seed 0 --out runs/simpl",
+    )  # fmt: skip
     _meta_args(s, switches=False)
-    a = sub.add_parser("adapt", help="meta-testing: condition a meta-trained policy on a target task, then fine-tune it")
+    a = _help(
+        sub, "adapt", "meta-testing: condition a meta-trained policy on a target task, then fine-tune it",
+        "Meta-test a DCMRL or SiMPL run on one target task: --condition-episodes episodes with contexts drawn from "
+        "N(0, I), the encoder mean over their transitions fixed as the task's context, then KL-regularised SAC "
+        "fine-tuning for --episodes episodes. Writes episodes.csv (one row per episode; conditioning 1/0) and "
+        "context.json under --out.",
+        "  dcmrl adapt --meta runs/dcmrl --env DCMRLMaze-target-v0 --task 0 --seed 0 --out runs/adapt-t0\n"
+        "  dcmrl adapt --meta pretrained:maze-dcmrl --env DCMRLMaze-target-v0 --task 3 --episodes 30 --out /tmp/a",
+    )  # fmt: skip
     a.add_argument("--meta", required=True, help="a meta-train (or baseline simpl) run directory")
     a.add_argument("--env", required=True, help="target env id, e.g. DCMRLMaze-target-v0")
     a.add_argument("--task", type=non_negative_int, required=True, help="task index within the env's family")
@@ -114,7 +155,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"dcmrl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("pretrain-skills", help="pre-train skills (encoder, closed-loop policy, prior) on a Minari dataset")
+    p = _help(
+        sub, "pretrain-skills", "pre-train skills (encoder, closed-loop policy, prior) on a Minari dataset",
+        "SPiRL-style skill pre-training on an offline Minari dataset: an LSTM skill encoder q(z|s,a), a closed-loop "
+        "skill policy pi(a|s,z) (behaviour cloning) and a skill prior p(z|s). Writes config.json, progress.csv and "
+        "checkpoint.pt under --out; the run directory is what --skills takes elsewhere.",
+        "  dcmrl-datasets maze --preset quick --seed 0         # the dataset first\n"
+        "  dcmrl pretrain-skills --dataset dcmrl/maze-planner-v0 --preset quick --seed 0 --out runs/skills\n"
+        "  dcmrl pretrain-skills --dataset dcmrl/kitchen-scripted-v0 --preset quick --out runs/kskills --print-config",
+        ids=False,
+    )  # fmt: skip
     p.add_argument("--dataset", required=True, help="Minari dataset id, e.g. dcmrl/maze-planner-v0")
     p.add_argument("--domain", choices=("maze", "kitchen"), default=None, help="default: guessed from the dataset id")
     p.add_argument("--config", default=None, help="JSON/YAML SkillConfig file; overrides --preset")
@@ -122,11 +172,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint (a larger training length continues a finished run)")
     _add_common(p)
 
-    b = sub.add_parser("baseline", help="run a baseline on one task")
+    b = sub.add_parser(
+        "baseline", help="run a baseline: spirl or sac on one target task, simpl meta-training",
+        description="The paper's baselines: spirl and sac train on one target task; simpl meta-trains (adapt it with dcmrl adapt).",
+    )
     bsub = b.add_subparsers(dest="baseline", required=True)
-    s = bsub.add_parser("spirl", help="SPiRL: KL-SAC from scratch on the high level, regularised to the pre-trained skill prior")
-    s.add_argument("--skills", required=True, help="a pretrain-skills run directory")
-    a = bsub.add_parser("sac", help="SB3 SAC on raw actions with the same episode budget")
+    s = _help(
+        bsub, "spirl", "SPiRL: KL-SAC from scratch on the high level, regularised to the pre-trained skill prior",
+        "SPiRL (Pertsch et al. 2020) on one target task, as SiMPL's code runs it: a policy over skills residual on "
+        "the skill prior, KL-regularised SAC. Writes episodes.csv (one row per episode) under --out.",
+        "  dcmrl baseline spirl --env DCMRLMaze-target-v0 --task 0 --skills runs/skills --episodes 50 --seed 0 --out runs/spirl",
+    )  # fmt: skip
+    s.add_argument("--skills", required=True, help="a pretrain-skills run directory (or pretrained:NAME)")
+    a = _help(
+        bsub, "sac", "SB3 SAC on raw actions with the same episode budget",
+        "SAC (Stable-Baselines3) on the raw actions of one target task, no skills, no meta-training. Writes "
+        "episodes.csv under --out and the model in SB3's format (sb3_sac.zip).",
+        "  dcmrl baseline sac --env DCMRLMaze-target-v0 --task 0 --episodes 50 --seed 0 --out runs/sac",
+    )  # fmt: skip
     for q in (s, a):
         q.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
         q.add_argument("--checkpoint-every", type=positive_int, default=10, help="episodes between resumable checkpoints (default 10)")

@@ -159,3 +159,21 @@ def test_tensorboard_gets_the_progress_scalars(tmp_path):
     assert [e.step for e in critic] == [int(r["epoch"]) for r in rows]
     assert [e.value for e in critic] == pytest.approx([float(r["loss/critic"]) for r in rows], rel=1e-6)
     assert "train_success" in acc.Tags()["scalars"]
+
+
+@pytest.mark.parametrize("command", [["pretrain-skills"], ["meta-train"], ["adapt"], ["baseline", "spirl"],
+                                     ["baseline", "sac"], ["baseline", "simpl"]])  # fmt: skip
+def test_help_has_a_description_examples_presets_and_ids(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([*command, "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    assert "examples:\n  dcmrl" in text and "presets: smoke" in text
+    if command != ["pretrain-skills"]:
+        assert "DCMRLMaze-target-v0 (tasks 0..9)" in text and "DCMRLKitchen-train-v0 (tasks 0..22)" in text
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.startswith("dcmrl 0.")
