@@ -179,9 +179,8 @@ def stage_command(
         return "dcmrl", ["pretrain-skills", "--dataset", DATASET_IDS[config["domain"]], "--preset", config["preset"], *common]
     if kind == "meta":
         skills = str(Path(input_dirs["skills"]) / RUN)
-        argv = ["meta-train", "--env", config["env"], "--skills", skills, "--preset", config["preset"], *common]
-        if config["method"] == "simpl":
-            argv += ["--no-contrastive", "--no-gqvae"]
+        command = ["baseline", "simpl"] if config["method"] == "simpl" else ["meta-train"]  # SiMPL: every DCMRL addition off
+        argv = [*command, "--env", config["env"], "--skills", skills, "--preset", config["preset"], *common]
         return "dcmrl", argv + list(config["args"])
     if kind == "trial":
         method = config["method"]

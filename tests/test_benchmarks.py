@@ -277,3 +277,16 @@ def test_runner_out_is_a_file(tmp_path, capsys):
     (tmp_path / "f").write_text("x")
     assert runner.main([write_suite(tmp_path, SMALL), "--out", str(tmp_path / "f"), "--no-progress"]) == 2
     assert "is a file" in capsys.readouterr().err
+
+
+def test_simpl_meta_stages_run_baseline_simpl_with_every_dcmrl_addition_off(tmp_path):
+    """The runner's SiMPL stage must be `baseline simpl` (triplet loss, GQ-VAEs and goal forcing off)."""
+    from benchmarks.stages import plan, stage_command
+    from benchmarks.suite import load_suite
+
+    stages = plan(load_suite("maze-smoke"))
+    meta = {s.config["method"]: s for s in stages if s.kind == "meta"}
+    _, argv = stage_command(meta["simpl"].config, str(tmp_path / "m"), {"skills": str(tmp_path / "s")})
+    assert argv[:2] == ["baseline", "simpl"]
+    _, argv = stage_command(meta["dcmrl"].config, str(tmp_path / "m"), {"skills": str(tmp_path / "s")})
+    assert argv[0] == "meta-train"
