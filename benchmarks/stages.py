@@ -87,7 +87,7 @@ def plan(suite: Suite) -> list[Stage]:
         return stage
 
     bases = {m.method for m in suite.methods}
-    needs_skills = bool(bases & {"spirl", *META_METHODS})
+    needs_skills = suite.skills is None and bool(bases & {"spirl"} or any(m.meta is None for m in suite.methods if m.method in META_METHODS))
     dataset = skills = None
     if needs_skills:
         dataset = add("dataset", suite.domain, {"domain": suite.domain, "options": suite.dataset})
@@ -99,7 +99,7 @@ def plan(suite: Suite) -> list[Stage]:
         )
     metas: dict[tuple[str, int], Stage] = {}
     for method in suite.methods:
-        if method.method not in META_METHODS:
+        if method.method not in META_METHODS or method.meta is not None:
             continue
         for seed in suite.meta_seeds(method):
             metas[method.name, seed] = add(
@@ -121,9 +121,15 @@ def plan(suite: Suite) -> list[Stage]:
                     }
                     if method.method in META_METHODS:
                         config["condition_episodes"] = suite.condition_episodes
-                        deps: tuple[Stage, ...] = (metas[method.name, suite.meta_seed_of(seed)],)
+                        if method.meta is not None:
+                            config["meta"] = method.meta
+                            deps: tuple[Stage, ...] = ()
+                        else:
+                            deps = (metas[method.name, suite.meta_seed_of(seed)],)
                     elif method.method == "spirl":
-                        deps = (skills,)  # type: ignore[assignment]
+                        if suite.skills is not None:
+                            config["skills"] = suite.skills
+                        deps = (skills,) if skills is not None else ()  # type: ignore[assignment]
                     else:
                         deps = ()
                     add("trial", f"{method.name}/{target.env}/task{task}-seed{seed}", config, deps)
@@ -188,10 +194,10 @@ def stage_command(
         if method == "sac":
             return "dcmrl", ["baseline", "sac", *task, "--preset", config["preset"], *common, *config["args"]]
         if method == "spirl":
-            skills = str(Path(input_dirs["skills"]) / RUN)
+            skills = config.get("skills") or str(Path(input_dirs["skills"]) / RUN)
             return "dcmrl", ["baseline", "spirl", *task, "--skills", skills, "--preset", config["preset"], *common, *config["args"]]
         # a meta method's args went to its meta-training; adaptation follows the meta run's config
-        meta = str(Path(input_dirs["meta"]) / RUN)
+        meta = config.get("meta") or str(Path(input_dirs["meta"]) / RUN)
         condition = config["condition_episodes"]
         task[-1] = str(config["episodes"] - condition)  # the same budget: conditioning episodes count
         return "dcmrl", ["adapt", "--meta", meta, *task, "--condition-episodes", str(condition), *common]

@@ -7,6 +7,7 @@ A suite (every field checked, errors name the field)::
     preset: quick                     # agent preset of every stage: smoke | quick | paper
     dataset: {preset: quick, seed: 0} # generator options (maze: preset | steps | episodes; kitchen: episodes)
     skills_seed: 0                    # one skill pre-training shared by every method and seed
+    skills: pretrained:maze-skills    # optional: shipped skills instead (no dataset, no pre-training)
     meta_train_env: DCMRLMaze-train10-v0
     targets:                          # or the shorthand  target_env: ID  +  tasks: [...]
       - {env: DCMRLMaze-target-v0, tasks: [0, 1, 2]}
@@ -21,6 +22,7 @@ A suite (every field checked, errors name the field)::
       - {name: dcmrl-no-gqvae, method: dcmrl, args: [--no-gqvae]}
       - {name: dcmrl-40-tasks, method: dcmrl, meta_train_env: DCMRLMaze-train-v0}
       - {name: sac, method: sac, tasks: [0, 1, 2], seeds: [0]}   # fewer trials for one method
+      - {name: dcmrl, method: dcmrl, meta: pretrained:maze-dcmrl} # a shipped meta-training
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ class Method:
     args: tuple[str, ...] = ()
     meta_train_env: Optional[str] = None  # overrides the suite's (meta methods only)
     tasks: Optional[tuple[int, ...]] = None  # overrides every target's tasks (e.g. SAC on fewer tasks)
+    meta: Optional[str] = None  # a shipped meta-trained model (pretrained:NAME): no meta-training stage
     seeds: Optional[tuple[int, ...]] = None  # overrides the suite's trial seeds
 
 
@@ -73,6 +76,8 @@ class Suite:
     condition_episodes: int = 20
     skills_seed: int = 0
     meta_seed: Optional[int] = None
+    #: shipped skills (pretrained:NAME) instead of a dataset and a skill pre-training stage
+    skills: Optional[str] = None
     description: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -150,7 +155,7 @@ def _method(entry: Any, k: int, domain: str) -> Method:
         entry = {"name": entry, "method": entry}
     if not isinstance(entry, dict):
         raise SuiteError(f"field '{where}' must be a method name or a mapping, got {entry!r}")
-    unknown = set(entry) - {"name", "method", "args", "meta_train_env", "tasks", "seeds"}
+    unknown = set(entry) - {"name", "method", "args", "meta_train_env", "tasks", "seeds", "meta"}
     if unknown:
         raise SuiteError(f"field '{where}' has unknown key(s) {sorted(unknown)}")
     method = _need(entry, "method", str, f"{where}.")
@@ -169,7 +174,10 @@ def _method(entry: Any, k: int, domain: str) -> Method:
         _env_id(meta_env, f"{where}.meta_train_env", domain)
     tasks = _int_list(entry["tasks"], f"{where}.tasks") if "tasks" in entry else None
     seeds = _int_list(entry["seeds"], f"{where}.seeds") if "seeds" in entry else None
-    return Method(name=name, method=method, args=tuple(args), meta_train_env=meta_env, tasks=tasks, seeds=seeds)
+    meta = entry.get("meta")
+    if meta is not None and (method not in META_METHODS or not isinstance(meta, str) or not meta.startswith("pretrained:")):
+        raise SuiteError(f"field '{where}.meta' must be pretrained:NAME on a meta method ({', '.join(META_METHODS)}), got {meta!r}")
+    return Method(name=name, method=method, args=tuple(args), meta_train_env=meta_env, tasks=tasks, seeds=seeds, meta=meta)
 
 
 def parse_suite(data: Any, source: str = "<suite>") -> Suite:
@@ -224,6 +232,9 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         names = [m.name for m in methods]
         if len(set(names)) != len(names):
             raise SuiteError(f"field 'methods' repeats a name: {names}")
+        skills = data.get("skills")
+        if skills is not None and (not isinstance(skills, str) or not skills.startswith("pretrained:")):
+            raise SuiteError(f"field 'skills' must be pretrained:NAME, got {skills!r}")
         description = data.get("description", "")
         if not isinstance(description, str):
             raise SuiteError("field 'description' must be a string")
@@ -242,6 +253,7 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         condition_episodes=condition,
         skills_seed=skills_seed,
         meta_seed=meta_seed,
+        skills=skills,
         description=description,
     )
 

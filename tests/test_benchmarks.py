@@ -290,3 +290,23 @@ def test_simpl_meta_stages_run_baseline_simpl_with_every_dcmrl_addition_off(tmp_
     assert argv[:2] == ["baseline", "simpl"]
     _, argv = stage_command(meta["dcmrl"].config, str(tmp_path / "m"), {"skills": str(tmp_path / "s")})
     assert argv[0] == "meta-train"
+
+
+def test_a_suite_of_shipped_models_plans_no_training_stage(tmp_path):
+    """skills: / meta: pretrained:NAME skip the dataset, skill and meta-training stages."""
+    from benchmarks.stages import plan, stage_command
+    from benchmarks.suite import SuiteError, parse_suite
+
+    data = {
+        "name": "p", "domain": "maze", "preset": "quick", "dataset": {"preset": "quick"}, "meta_train_env": "DCMRLMaze-train-v0",
+        "target_env": "DCMRLMaze-target-v0", "tasks": [0, 2], "seeds": [0], "episodes": 30, "condition_episodes": 20,
+        "skills": "pretrained:maze-skills",
+        "methods": [{"name": "dcmrl", "method": "dcmrl", "meta": "pretrained:maze-dcmrl"}, "spirl"],
+    }  # fmt: skip
+    stages = plan(parse_suite(data))
+    assert {s.kind for s in stages} == {"trial"} and len(stages) == 4
+    commands = [stage_command(s.config, str(tmp_path / s.dir), {})[1] for s in stages]
+    assert all("pretrained:maze-dcmrl" in c for c in commands if c[0] == "adapt")
+    assert all("pretrained:maze-skills" in c for c in commands if c[:2] == ["baseline", "spirl"])
+    with pytest.raises(SuiteError, match="meta"):
+        parse_suite({**data, "methods": [{"name": "spirl", "method": "spirl", "meta": "pretrained:x"}]})
