@@ -41,12 +41,15 @@ from dcmrl_envs.argtypes import (
 def _env_ids_text() -> str:
     """The env ids and their task ids, for the ``--help`` epilogs (no env is built)."""
     import dcmrl_envs
-    from dcmrl_envs.maze.families import family_goals
 
-    maze = [f"{i} (tasks 0..{len(family_goals(f)) - 1})" for i, f in dcmrl_envs.MAZE_IDS.items()]
-    kitchen = dcmrl_envs.benchmark("kitchen")
-    kit = [f"{kitchen.train_env_id} (tasks 0..{len(kitchen.train_tasks) - 1})", f"{kitchen.test_env_id} (tasks 0..{len(kitchen.test_tasks) - 1})"]
-    return "env ids:\n  " + "\n  ".join(maze + kit)
+    try:
+        counts = {b.train_env_id: len(b.train_tasks) for b in map(dcmrl_envs.benchmark, dcmrl_envs.list_benchmarks())}
+        for b in map(dcmrl_envs.benchmark, dcmrl_envs.list_benchmarks()):
+            counts.update({split.env_id: len(split.tasks) for split in b.test_splits.values()})
+    except Exception:  # noqa: BLE001 - help text only: the ids without their task counts
+        counts = {}
+    ids = [*dcmrl_envs.MAZE_IDS, *dcmrl_envs.KITCHEN_IDS]
+    return "env ids:\n  " + "\n  ".join(f"{i} (tasks 0..{counts[i] - 1})" if i in counts else i for i in ids)
 
 
 PRESETS_TEXT = "presets: smoke (seconds, for tests), quick (CPU-sized, minutes to an hour), paper (the paper's settings)"

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import gymnasium as gym
 
-from dcmrl_agent.common.envs import FixedTask, make_env
+from dcmrl_agent.common.config import BaselineConfig, baseline_preset
+from dcmrl_agent.common.envs import FixedTask, domain_of_env, make_env
 
 
 @dataclass(frozen=True)
@@ -24,3 +26,19 @@ class BaselineResult:
 def make_task_env(env_id: str, task: int, max_episode_steps: int = 0) -> gym.Env:
     """``env_id`` pinned to task ``task`` of its family (every reset)."""
     return FixedTask(make_env(env_id, max_episode_steps), task)
+
+
+def baseline_settings(
+    env_id: str, preset: str, seed: int, episodes: Optional[int], checkpoint_every: int
+) -> tuple[BaselineConfig, int]:
+    """The preset of ``env_id``'s domain and the episode budget, every argument checked (before any run folder)."""
+    from dcmrl_agent.common.checkpoint import check_seed
+
+    config = baseline_preset(preset, domain_of_env(env_id))
+    check_seed(seed)
+    episodes = episodes if episodes is not None else config.episodes
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    if checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be >= 1, got {checkpoint_every}")
+    return config, episodes

@@ -11,18 +11,17 @@ from __future__ import annotations
 import os
 from typing import Optional
 
-from dcmrl_agent.baselines.common import BaselineResult, make_task_env
+from dcmrl_agent.baselines.common import BaselineResult, baseline_settings, make_task_env
 from dcmrl_agent.baselines.sb3_state import SAC_STATE_KEYS, restore_sac_state, sac_state
 from dcmrl_agent.common.checkpoint import (
     CHECKPOINT_NAME,
-    check_seed,
     load_checkpoint,
     refuse_existing_run,
     save_checkpoint,
     start_run,
 )
-from dcmrl_agent.common.config import baseline_preset, to_dict
-from dcmrl_agent.common.envs import SeededResets, domain_of_env
+from dcmrl_agent.common.config import to_dict
+from dcmrl_agent.common.envs import SeededResets
 from dcmrl_agent.common.utils import CSVLog, episode_fields, episode_row, resolve_device
 
 STAGE = "baseline-sac"
@@ -51,13 +50,7 @@ def run_sac(
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
 
-    config = baseline_preset(preset, domain_of_env(env_id))
-    check_seed(seed)
-    episodes = episodes if episodes is not None else config.episodes
-    if episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {episodes}")
-    if checkpoint_every < 1:
-        raise ValueError(f"--checkpoint-every must be >= 1, got {checkpoint_every}")
+    config, episodes = baseline_settings(env_id, preset, seed, episodes, checkpoint_every)
     dev = resolve_device(device)
     record = {"stage": STAGE, "env": env_id, "task": task, "episodes": episodes, "seed": seed, "config": to_dict(config)}
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)

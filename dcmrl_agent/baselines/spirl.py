@@ -11,17 +11,16 @@ from __future__ import annotations
 import os
 from typing import Any, Optional
 
-from dcmrl_agent.baselines.common import BaselineResult, make_task_env
+from dcmrl_agent.baselines.common import BaselineResult, baseline_settings, make_task_env
 from dcmrl_agent.common.checkpoint import (
     CHECKPOINT_NAME,
-    check_seed,
     load_checkpoint,
     refuse_existing_run,
     save_checkpoint,
     start_run,
 )
-from dcmrl_agent.common.config import ConfigError, baseline_preset, to_dict
-from dcmrl_agent.common.envs import check_skills_domain, domain_of_env
+from dcmrl_agent.common.config import ConfigError, to_dict
+from dcmrl_agent.common.envs import check_skills_domain
 from dcmrl_agent.common.utils import CSVLog, episode_fields, episode_row, read_csv, resolve_device
 from dcmrl_agent.pretrained import run_dir_label
 from dcmrl_agent.rl.sac import KLSAC, LEARN_STATE_KEYS, Callback, learn
@@ -52,13 +51,7 @@ def run_spirl(
         CheckpointError: unreadable skills or checkpoint, or resuming with other settings.
         ConfigError: unknown env id or preset.
     """
-    config = baseline_preset(preset, domain_of_env(env_id))
-    check_seed(seed)
-    episodes = episodes if episodes is not None else config.episodes
-    if episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {episodes}")
-    if checkpoint_every < 1:
-        raise ValueError(f"--checkpoint-every must be >= 1, got {checkpoint_every}")
+    config, episodes = baseline_settings(env_id, preset, seed, episodes, checkpoint_every)
     dev = resolve_device(device)
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     has_run = refuse_existing_run(out_dir, resume)  # before the skills are loaded
