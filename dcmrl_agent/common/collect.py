@@ -18,6 +18,10 @@ env). An episode is thus a function of its seed and of the policies only, whiche
 beside: :func:`collect_sequential` (one env at a time, batch size 1) gives the same transitions as
 :func:`collect_episodes` up to floating-point differences of batched matrix products (a test checks
 they agree).
+
+Physics-bound envs (the kitchen, ~2 ms a step) can be stepped in worker processes: pass an
+:class:`EnvPool` instead of a list of envs. Only the env steps move; policies, noise and bookkeeping
+stay here, so the episodes are the same as with the envs in this process.
 """
 
 from __future__ import annotations
@@ -93,9 +97,143 @@ def fast_step_target(env: gym.Env) -> tuple[gym.Env, int]:
     return inner, limit
 
 
+# ------------------------------------------------------------------------- envs in worker processes
+#: builds one env in a worker process (must pickle: e.g. ``functools.partial(make_env, env_id, max_steps)``)
+EnvFn = Callable[[], gym.Env]
+
+
+def _pool_worker(conn: Any, env_fns: list[EnvFn]) -> None:
+    """A worker process of :class:`EnvPool`: owns some envs, resets and steps them on command."""
+    try:  # a spawned process starts bare: register this package's env ids
+        import dcmrl_envs  # noqa: F401
+    except ImportError:  # pragma: no cover
+        pass
+    envs = [fn() for fn in env_fns]
+    targets = [fast_step_target(env) for env in envs]
+    steps = [t.step for t, _ in targets]
+    lengths = [0] * len(envs)
+    limits = [0] * len(envs)
+    conn.send([lim for _, lim in targets])
+    try:
+        while True:
+            cmd, arg = conn.recv()
+            if cmd == "step":
+                out = []
+                for i, action in arg:
+                    obs, reward, terminated, truncated, info = steps[i](action)
+                    lengths[i] += 1
+                    # the info dict only travels when the collector may keep it (the episode's last step)
+                    last = terminated or truncated or (limits[i] and lengths[i] >= limits[i])
+                    out.append((obs, float(reward), bool(terminated), bool(truncated), dict(info) if last else None))
+                conn.send(out)
+            elif cmd == "reset":
+                out = []
+                for i, seed, options, limit in arg:
+                    lengths[i], limits[i] = 0, limit
+                    out.append(envs[i].reset(seed=seed, options=options)[0])
+                conn.send(out)
+            elif cmd == "close":
+                break
+    finally:
+        for env in envs:
+            env.close()
+        conn.close()
+
+
+class EnvPool:
+    """``n`` envs stepped in ``workers`` subprocesses, for :func:`collect_episodes` (physics-bound envs).
+
+    Env ``i`` lives in worker ``i % workers``. The collector keeps everything else in this process
+    (policies, noise, bookkeeping) and sends each worker the actions of its active envs once per
+    low-level step, so episodes are identical to stepping the same envs in this process (a test
+    checks it on the maze); only the stepping of the envs runs in parallel. Worth it when a step
+    costs much more than a pipe round trip (~50 us): the kitchen (~2 ms a step), not the maze.
+
+    Args:
+        env_fns: one picklable env constructor per env.
+        workers: worker processes (at most ``len(env_fns)``).
+        start_method: ``multiprocessing`` start method (``"spawn"``: safe with torch threads).
+
+    ``pool[:k]`` is a view of the first ``k`` envs (the same workers). Close with :meth:`close` (or
+    use it as a context manager).
+    """
+
+    def __init__(self, env_fns: Sequence[EnvFn], workers: int = 2, start_method: str = "spawn") -> None:
+        import multiprocessing as mp
+
+        if not env_fns:
+            raise ValueError("an EnvPool needs at least one env")
+        self.n = len(env_fns)
+        self.workers = max(1, min(int(workers), self.n))
+        ctx = mp.get_context(start_method)
+        self._conns, self._procs = [], []
+        for w in range(self.workers):
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_pool_worker, args=(child, list(env_fns[w :: self.workers])), daemon=True)
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        per_worker = [conn.recv() for conn in self._conns]
+        #: each env's TimeLimit (0 = none), as :func:`fast_step_target` finds it
+        self.time_limits = [per_worker[i % self.workers][i // self.workers] for i in range(self.n)]
+        self.indices = list(range(self.n))
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, key: slice) -> EnvPool:
+        if not isinstance(key, slice):
+            raise TypeError("an EnvPool is indexed by slices only (its envs live in other processes)")
+        view = object.__new__(EnvPool)
+        view.__dict__.update(self.__dict__)
+        view.indices = self.indices[key]
+        return view
+
+    def _scatter(self, cmd: str, items: list[tuple[int, Any]]) -> list[Any]:
+        """Send ``(env, payload)`` items to their workers; the replies in the order of ``items``."""
+        per: list[list[Any]] = [[] for _ in range(self.workers)]
+        slots: list[tuple[int, int]] = []
+        for env, payload in items:
+            w = env % self.workers
+            slots.append((w, len(per[w])))
+            per[w].append((env // self.workers, *payload))
+        busy = [w for w in range(self.workers) if per[w]]
+        for w in busy:
+            self._conns[w].send((cmd, per[w]))
+        replies = {w: self._conns[w].recv() for w in busy}
+        return [replies[w][k] for w, k in slots]
+
+    def reset(self, seeds: Sequence[int], options: Sequence[Optional[dict[str, Any]]], limits: Sequence[int]) -> list[Any]:
+        """Reset env ``k`` of this view with ``seeds[k]`` / ``options[k]``; ``limits[k]`` = its step limit (0 = none)."""
+        return self._scatter("reset", [(e, (int(s), o, int(lim))) for e, s, o, lim in zip(self.indices, seeds, options, limits)])
+
+    def step(self, envs: Sequence[int], actions: np.ndarray) -> list[tuple[Any, float, bool, bool, Optional[dict[str, Any]]]]:
+        """Step env ``envs[j]`` of this view with ``actions[j]``: ``(obs, reward, terminated, truncated, info or None)``."""
+        return self._scatter("step", [(self.indices[i], (actions[j],)) for j, i in enumerate(envs)])
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+        self._conns, self._procs = [], []
+
+    def __enter__(self) -> EnvPool:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
 @torch.inference_mode()
 def collect_episodes(
-    envs: Sequence[gym.Env],
+    envs: Sequence[gym.Env] | EnvPool,
     high_policy: HighPolicyFn,
     skill_policy: SkillPolicyFn,
     seeds: Sequence[int],
@@ -110,7 +248,8 @@ def collect_episodes(
 
     Args:
         envs: the low-level envs (flat ``Box`` observations); env ``i`` is reset with
-            ``seed=seeds[i]`` and ``options=reset_options[i]`` (e.g. ``{"task_id": k}``).
+            ``seed=seeds[i]`` and ``options=reset_options[i]`` (e.g. ``{"task_id": k}``). An
+            :class:`EnvPool` steps them in worker processes (same episodes).
         high_policy: the skill Gaussian of the active envs, evaluated once per skill boundary.
         skill_policy: the low-level action of the active envs, evaluated once per low-level step.
         seeds: one per env: the env's reset seed and the seed of its skill-sampling noise.
@@ -128,10 +267,16 @@ def collect_episodes(
     noise = [np.random.default_rng(int(s)) for s in seeds]
 
     # ---- reset every env (through its wrappers); step the env beneath bookkeeping wrappers
-    first = [env.reset(seed=int(s), options=o)[0] for env, s, o in zip(envs, seeds, options)]
-    targets = [fast_step_target(env) for env in envs]
-    step_fns = [t.step for t, _ in targets]
-    limits = np.array([min(lim, max_steps) if lim and max_steps else (lim or max_steps) for _, lim in targets])
+    pool = envs if isinstance(envs, EnvPool) else None
+    if pool is not None:
+        step_fns: list[Any] = []
+        limits = np.array([min(lim, max_steps) if lim and max_steps else (lim or max_steps) for lim in (pool.time_limits[i] for i in pool.indices)])
+        first = pool.reset(seeds, options, limits.tolist())
+    else:
+        first = [env.reset(seed=int(s), options=o)[0] for env, s, o in zip(envs, seeds, options)]
+        targets = [fast_step_target(env) for env in envs]
+        step_fns = [t.step for t, _ in targets]
+        limits = np.array([min(lim, max_steps) if lim and max_steps else (lim or max_steps) for _, lim in targets])
     obs = np.stack([np.asarray(o, dtype=np.float32) for o in first])
     latent_dim: Optional[int] = None
     z = np.zeros((n, 0), dtype=np.float32)
@@ -177,8 +322,12 @@ def collect_episodes(
         t_in_skill += 1
         boundary = t_in_skill == horizon
         still: list[int] = []
+        stepped = pool.step(active, actions_np) if pool is not None else None
         for j, i in enumerate(active):
-            next_obs, reward, terminated, truncated, info = step_fns[i](actions_np[j])
+            if stepped is None:
+                next_obs, reward, terminated, truncated, info = step_fns[i](actions_np[j])
+            else:
+                next_obs, reward, terminated, truncated, info = stepped[j]
             lengths[i] += 1
             r = float(reward)
             returns[i] += r
@@ -195,7 +344,7 @@ def collect_episodes(
                 rec["terminated"].append(float(bool(terminated)))
                 rec["next_obs"].append(obs[i].copy())
             if ended:
-                infos[i] = dict(info)
+                infos[i] = dict(info or {})
             else:
                 still.append(i)
         active = still

@@ -186,7 +186,13 @@ class GaussianCodebook(nn.Module):
     @torch.no_grad()
     def match(self, mean: torch.Tensor, log_std: Optional[torch.Tensor] = None) -> torch.Tensor:
         """Index ``(...)`` (int64) of the nearest code to each encoder output (ties: the lowest index)."""
-        return self.distances(mean, log_std).argmin(dim=-1)
+        q = self.query(mean, log_std)
+        keys = self.keys()
+        if q.shape[-1] != keys.shape[-1]:
+            raise ValueError(f"encoder output of dimension {mean.shape[-1]} for codes of dimension {self.dim}")
+        # the distances of :meth:`distances`, squared in place (no gradient here): one buffer, same numbers
+        diff = q.unsqueeze(-2) - keys
+        return diff.mul_(diff).sum(-1).argmin(dim=-1)
 
     def lookup(self, indices: torch.Tensor) -> tuple[torch.Tensor, Optional[torch.Tensor]]:
         """Codes ``(mean, log_scale)`` of shape ``(..., d)`` for ``indices``; ``log_scale`` is ``None`` for ``"vq"``."""

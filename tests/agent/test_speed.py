@@ -1,0 +1,63 @@
+"""The speed-ups compute what the plain code computes: GQ matching and the env pool (worker
+processes step the lockstep collector's envs)."""
+
+from __future__ import annotations
+
+import functools
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import dcmrl_envs  # noqa: F401
+from dcmrl_agent.common.collect import EnvPool, collect_episodes
+from dcmrl_agent.common.nets import GaussianMLP, init_params_, mlp
+from dcmrl_agent.meta.gqvae import GQVAE
+
+
+def _gen(seed: int = 0) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+# ---------------------------------------------------------------------------------------- the MLPs
+
+
+def test_gq_matching_equals_argmin_of_the_distances():
+    for quantizer in ("gq", "vq"):
+        gq = GQVAE(5, 3, num_codes=7, quantizer=quantizer, generator=_gen(6))
+        mean, log_std = torch.randn(4, 9, 5, generator=_gen(7)), torch.randn(4, 9, 5, generator=_gen(8))
+        want = gq.codebook.distances(mean, log_std).argmin(-1)
+        assert torch.equal(gq.codebook.match(mean, log_std), want)
+
+
+# --------------------------------------------------------------------------------- the env pool
+def test_env_pool_gives_the_same_episodes_as_the_lockstep_collector():
+    gen = _gen(0)
+    high = init_params_(GaussianMLP(4 + 1, 3, [16]), gen)
+    low = init_params_(mlp(4 + 3, [16], 2), gen)
+
+    def high_fn(obs, idx):
+        return high(torch.cat([obs, torch.as_tensor(idx, dtype=torch.float32)[:, None]], -1))
+
+    def low_fn(obs, z):
+        return torch.tanh(low(torch.cat([obs, z], -1)))
+
+    limits = (23, 40, 17, 31, 12)
+    fns = [functools.partial(gym.make, "DCMRLMaze-train10-v0", max_episode_steps=n) for n in limits]
+    fns.append(functools.partial(gym.make, "DCMRLMaze-train10-v0", goals=[(10.0, 10.0)], max_episode_steps=30))
+    seeds = [3, 4, 5, 6, 7, 8]
+    opts = [{"task_id": k} for k in range(5)] + [None]
+    serial = collect_episodes([fn() for fn in fns], high_fn, low_fn, seeds, 5, 4.0, opts, max_steps=35)
+    with EnvPool(fns, workers=2) as pool:
+        parallel = collect_episodes(pool, high_fn, low_fn, seeds, 5, 4.0, opts, max_steps=35)
+        again = collect_episodes(pool[:3], high_fn, low_fn, seeds[:3], 5, 4.0, opts[:3], max_steps=35)
+    assert [e.length for e in serial] == [23, 35, 17, 31, 12, 1]
+    for a, b in zip(serial, parallel):
+        for name in ("obs", "skills", "rewards", "terminated", "next_obs"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert (a.ret, a.success, a.length) == (b.ret, b.success, b.length)
+        assert a.info.keys() == b.info.keys()
+    serial3 = collect_episodes([fn() for fn in fns[:3]], high_fn, low_fn, seeds[:3], 5, 4.0, opts[:3], max_steps=35)
+    for a, b in zip(serial3, again):  # a view of the first envs: the same as those envs alone
+        np.testing.assert_array_equal(a.obs, b.obs)
+        np.testing.assert_array_equal(a.skills, b.skills)
