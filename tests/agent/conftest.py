@@ -82,3 +82,57 @@ def tiny_dataset(minari_root):
     """A 6-episode maze dataset (<= 150 steps each); returns its id."""
     write_maze_dataset(TINY_DATASET_ID, episodes=6, steps=150, seed=0)
     return TINY_DATASET_ID
+
+
+def write_untrained_skills(directory) -> str:
+    """A ``pretrain-skills`` run directory holding an untrained smoke skill model (no dataset needed)."""
+    import os
+
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
+    from dcmrl_agent.common.config import skill_preset, to_dict
+    from dcmrl_agent.common.nets import init_params_
+    from dcmrl_agent.skills.model import STAGE, SkillModel
+
+    os.makedirs(directory)
+    cfg = skill_preset("smoke")
+    save_config_json(directory, {"stage": STAGE, "dataset_id": "none", "seed": 0, "config": to_dict(cfg)})
+    model = init_params_(SkillModel(cfg), torch.Generator().manual_seed(0))
+    save_checkpoint(os.path.join(directory, CHECKPOINT_NAME), {"model": model.state_dict()})
+    return str(directory)
+
+
+def write_untrained_meta_run(root, **changes) -> str:
+    """A meta-training run directory ``root/meta`` (skills in ``root/skills``) holding an untrained
+    smoke agent; for tests of what reads a meta run (adaptation) without meta-training first."""
+    import dataclasses
+    import os
+
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, save_checkpoint, save_config_json
+    from dcmrl_agent.common.config import to_dict
+    from dcmrl_agent.meta.agent import MetaAgent
+    from dcmrl_agent.meta.config import STAGE, meta_preset
+    from dcmrl_agent.skills.model import load_skill_model
+
+    skills = write_untrained_skills(os.path.join(root, "skills"))
+    model, scfg = load_skill_model(skills)
+    cfg = dataclasses.replace(meta_preset("smoke"), **changes)
+    agent = MetaAgent(cfg, scfg.obs_dim, scfg.latent_dim, model.prior, torch.Generator().manual_seed(0))
+    meta = os.path.join(root, "meta")
+    os.makedirs(meta)
+    record = {"stage": STAGE, "method": cfg.method, "preset": "smoke", "env": "DCMRLMaze-train10-v0",
+              "skills": os.path.abspath(skills), "seed": 0, "task_ids": [0, 1], "config": to_dict(cfg)}  # fmt: skip
+    save_config_json(meta, record)
+    save_checkpoint(os.path.join(meta, CHECKPOINT_NAME), {"agent": agent.agent_state(), "epoch": 1})
+    return meta
+
+
+@pytest.fixture
+def untrained_skills():
+    """:func:`write_untrained_skills`, as a fixture."""
+    return write_untrained_skills
+
+
+@pytest.fixture
+def untrained_meta_run():
+    """:func:`write_untrained_meta_run`, as a fixture."""
+    return write_untrained_meta_run

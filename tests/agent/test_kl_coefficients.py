@@ -18,23 +18,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 
 import numpy as np
 import pytest
 import torch
 from torch import nn
 
-from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint, save_config_json
-from dcmrl_agent.common.config import sac_preset, skill_preset, to_dict
+from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_checkpoint
+from dcmrl_agent.common.config import sac_preset, skill_preset
 from dcmrl_agent.common.nets import init_params_
 from dcmrl_agent.meta.agent import MetaAgent
-from dcmrl_agent.meta.config import STAGE as META_STAGE
 from dcmrl_agent.meta.config import meta_preset
 from dcmrl_agent.meta.losses import UpdateBatch, meta_losses
 from dcmrl_agent.rl.replay import ReplayBuffer
 from dcmrl_agent.rl.sac import KLSAC
-from dcmrl_agent.skills.model import STAGE as SKILL_STAGE
 from dcmrl_agent.skills.model import SkillModel
 
 #: today: a coefficient falls when its KL is below its target (False = increase-only coefficients)
@@ -196,30 +193,11 @@ def test_each_mode_is_penalised_with_its_own_coefficients():
 
 
 # ------------------------------------------------------------------------------------- adaptation
-def write_meta_run(root, **changes) -> str:
-    """A meta-training run directory holding an untrained smoke agent (no meta-training needed)."""
-    skills = os.path.join(root, "skills")
-    os.makedirs(skills)
-    scfg = skill_preset("smoke")
-    save_config_json(skills, {"stage": SKILL_STAGE, "dataset_id": "none", "seed": 0, "config": to_dict(scfg)})
-    model = init_params_(SkillModel(scfg), torch.Generator().manual_seed(0))
-    save_checkpoint(os.path.join(skills, CHECKPOINT_NAME), {"model": model.state_dict()})
-    cfg = dataclasses.replace(meta_preset("smoke"), **changes)
-    agent = MetaAgent(cfg, scfg.obs_dim, scfg.latent_dim, model.prior, torch.Generator().manual_seed(0))
-    meta = os.path.join(root, "meta")
-    os.makedirs(meta)
-    record = {"stage": META_STAGE, "method": cfg.method, "preset": "smoke", "env": "DCMRLMaze-train10-v0",
-              "skills": os.path.abspath(skills), "seed": 0, "task_ids": [0, 1], "config": to_dict(cfg)}  # fmt: skip
-    save_config_json(meta, record)
-    save_checkpoint(os.path.join(meta, CHECKPOINT_NAME), {"agent": agent.agent_state(), "epoch": 1})
-    return meta
-
-
 @pytest.mark.parametrize("above", [True, False])
-def test_adaptation_coefficient_moves_toward_its_target(tmp_path, above):
+def test_adaptation_coefficient_moves_toward_its_target(tmp_path, above, untrained_meta_run):
     from dcmrl_agent.adapt import AdaptConfig, adapt
 
-    meta = write_meta_run(tmp_path)
+    meta = untrained_meta_run(tmp_path)
     cfg = AdaptConfig(condition_episodes=1, episodes=1, max_episode_steps=20, batch_size=8, buffer_size=100,
                       target_kl=0.0 if above else 1e3, init_kl_coef=0.1, lr=1e-2)  # fmt: skip
     adapt(cfg, meta, "DCMRLMaze-target-v0", 0, tmp_path / "adapt", device="cpu", progress_bar=False)
