@@ -113,6 +113,7 @@ def test_stages_are_shared_and_keyed_by_config():
 
 
 # ---------------------------------------------------------------------------------------------- running
+@pytest.mark.slow
 def test_run_resume_skips_finished_and_reruns_a_broken_trial(tmp_path, monkeypatch):
     suite = write_suite(tmp_path, SMALL)
     out = tmp_path / "out"
@@ -148,6 +149,7 @@ def test_run_resume_skips_finished_and_reruns_a_broken_trial(tmp_path, monkeypat
         assert (out / name).stat().st_size > 100
 
 
+@pytest.mark.slow
 def test_maze_smoke_suite_end_to_end(tmp_path):
     out = tmp_path / "smoke"
     assert runner.main(["maze-smoke", "--out", str(out), "--no-progress", "--report"]) == 0
@@ -160,6 +162,7 @@ def test_maze_smoke_suite_end_to_end(tmp_path):
     assert (out / "meta_training.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_ray_backend_runs_the_same_stages(tmp_path):
     pytest.importorskip("ray")
     short = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))  # Ray's socket paths must stay short

@@ -6,8 +6,11 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import functools
 import json
 import pickle
+import subprocess
+import sys
 import warnings
 
 import gymnasium as gym
@@ -20,6 +23,32 @@ from dcmrl_envs.kitchen.env import SUBTASK_QPOS, DCMRLKitchenEnv, subtask_comple
 from dcmrl_envs.tasks import KITCHEN_SUBTASKS, KitchenTask
 
 KITCHEN_IDS = list(dcmrl_envs.KITCHEN_IDS)
+
+
+@functools.cache
+def offscreen_gl_problem() -> str:
+    """Why MuJoCo cannot render offscreen here ('' when it can): a GL context is opened in a child
+    process, so a broken driver cannot take the test run down with it."""
+    probe = "import mujoco; c = mujoco.GLContext(8, 8); c.make_current(); c.free()"
+    try:
+        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, env=os.environ.copy())
+    except subprocess.TimeoutExpired:
+        return "opening a GL context timed out"
+    if done.returncode == 0:
+        return ""
+    last = (done.stderr.strip().splitlines() or ["exit code %d" % done.returncode])[-1]
+    return last
+
+
+@pytest.fixture
+def offscreen_gl():
+    """Skip (with the reason) where MuJoCo has no offscreen OpenGL, e.g. no EGL on a headless machine."""
+    problem = offscreen_gl_problem()
+    if problem:
+        pytest.skip(
+            f"rendering needs offscreen OpenGL for MuJoCo (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}), unavailable here: "
+            f"{problem}. Install EGL (libegl1) or OSMesa and set MUJOCO_GL=egl|osmesa."
+        )
 
 MW, KE, BB, TB, LS, SC, HC = (
     "microwave",
@@ -247,7 +276,18 @@ def test_gymnasium_env_checker_passes_without_warnings(env_id):
     env = gym.make(env_id)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=env_id != KITCHEN_IDS[0])
+        check_env(env.unwrapped, skip_render_check=True)
+    assert [str(w.message) for w in caught] == []
+    env.close()
+
+
+def test_gymnasium_render_check_passes(offscreen_gl):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(KITCHEN_IDS[0], render_mode="rgb_array", width=96, height=64)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
     assert [str(w.message) for w in caught] == []
     env.close()
 
@@ -289,7 +329,7 @@ def test_vector_envs(mode):
     envs.close()
 
 
-def test_render_rgb_array():
+def test_render_rgb_array(offscreen_gl):
     env = gym.make("DCMRLKitchen-train-v0", render_mode="rgb_array", width=96, height=64)
     env.reset(seed=0)
     frame = env.render()

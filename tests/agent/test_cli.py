@@ -89,6 +89,7 @@ def test_sac_baseline(tmp_path):
     assert len(rows) == 2 and rows[-1]["env_steps"] == "200"
 
 
+@pytest.mark.slow
 def test_interrupted_sac_baseline_resumes_to_the_same_episodes(tmp_path, monkeypatch, capsys):
     """SB3 SAC killed after a checkpoint; --resume gives the rows and networks of an unbroken run."""
     import torch
