@@ -86,6 +86,7 @@ def test_observation_layout_and_reset_noise():
     starts, vels = np.asarray(starts), np.asarray(vels)
     assert np.abs(starts - 10.0).max() <= 0.1 + 1e-6
     assert np.abs(starts - 10.0).max() > 0.08  # the noise is really U(-0.1, 0.1), not smaller
+    assert (starts - 10.0).min() < -0.08 and np.abs(starts.mean(0) - 10.0).max() < 0.02  # and centred
     assert 0.07 < vels.std() < 0.13  # N(0, 0.1)
 
 

@@ -215,3 +215,14 @@ def test_klsac_coefficient_moves_toward_its_target_in_one_step(above):
     buf.add_batch(rng.normal(size=(64, 3)), rng.normal(size=(64, 2)), rng.normal(size=64), rng.normal(size=(64, 3)), np.zeros(64))
     agent.update(buf.sample(32, agent.generator))
     assert_moved("KL-SAC", 0.1, agent.kl_coef, above)
+
+
+def test_adaptation_starts_from_the_posterior_mode_coefficient(tmp_path, untrained_meta_run):
+    """Fine-tuning continues the posterior mode (the context is inferred): its coefficient is the start."""
+    from dcmrl_agent.adapt import AdaptConfig, adapt
+
+    meta = untrained_meta_run(tmp_path, policy_prior_coef=0.02, policy_post_coef=0.005)
+    cfg = AdaptConfig(condition_episodes=0, episodes=0, max_episode_steps=20, init_kl_coef=0.0)
+    adapt(cfg, meta, "DCMRLMaze-target-v0", 0, tmp_path / "adapt", device="cpu", progress_bar=False)
+    state = load_checkpoint(tmp_path / "adapt" / CHECKPOINT_NAME, ["log_kl_coef"])
+    assert float(state["log_kl_coef"].exp()) == pytest.approx(0.005)

@@ -63,7 +63,8 @@ def test_klsac_losses_with_a_state_dependent_prior(cached_prior):
         nm, nls = agent.actor(s2)
         next_kl = kl(nm, nls, pm2, pls2)
         clip = float(next_kl.median())  # half the transitions clipped
-        assert float(kl(nm, nls, pm, pls).sub(next_kl).abs().mean()) > 0.1  # the two priors do differ
+        # the current observation's prior gives other (clipped) KLs: the test can tell them apart
+        assert float((kl(nm, nls, pm, pls).clamp(max=clip) - next_kl.clamp(max=clip)).abs().mean()) > 0.05 * clip
     agent.config = dataclasses.replace(cfg, kl_clip=clip)
 
     g = cloned(agent.generator)
@@ -108,6 +109,8 @@ def test_meta_actor_critic_losses_per_task_alpha_and_next_state_prior():
     alpha = torch.tensor([[0.2], [1.5]])
     ctx = context[:, None].expand(T, B, ctx_dim)
     with torch.no_grad():
+        agent.policy.head.linear.weight.mul_(100.0)  # undo the near-prior start: KLs of order one
+        agent.policy.head.linear.bias.mul_(100.0)
         pm, pls = agent.prior(obs)
         pm2, pls2 = agent.prior(next_obs)
         # a skill GQ-VAE that is trained but not executed (the default): the policy's own Gaussian acts
@@ -115,6 +118,8 @@ def test_meta_actor_critic_losses_per_task_alpha_and_next_state_prior():
         nm, nls = agent.policy(next_obs, ctx, pm2, pls2)
         next_kl = kl(nm, nls, pm2, pls2)
         clip = float(next_kl.median())
+        # the current observation's prior gives other (clipped) KLs: the test can tell them apart
+        assert float((kl(nm, nls, pm, pls).clamp(max=clip) - next_kl.clamp(max=clip)).abs().mean()) > 0.05 * clip
     agent.config = dataclasses.replace(agent.config, kl_clip=clip)
     gen = torch.Generator().manual_seed(4)
     g2 = cloned(gen)
