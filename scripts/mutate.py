@@ -56,6 +56,7 @@ def M(id, file, original, replacement, tests, description, why_survives=None) ->
 
 
 SAC_TESTS = ("tests/agent/test_sac.py", "tests/agent/test_learning.py::test_klsac_learns_to_push_right",
+             "tests/agent/test_learning.py::test_learn_acts_from_the_prior_for_exactly_learning_starts_steps",
              "tests/agent/test_rederive.py", "tests/agent/test_kl_coefficients.py")  # fmt: skip
 META_TESTS = ("tests/agent/test_learning.py::test_meta_learner_reaches_both_goals_in_posterior_mode",
               "tests/agent/test_kl_coefficients.py", "tests/agent/test_rederive.py")  # fmt: skip
@@ -101,6 +102,13 @@ MUTATIONS: list[Mutation] = [
       "return (0.5 * (var_ratio + mahal - 1.0) - (log_std_q - log_std_p)).sum(-1)",
       "return (0.5 * (var_ratio + mahal - 1.0) + (log_std_q - log_std_p)).sum(-1)",
       ("tests/agent/test_nets.py",), "the analytic Gaussian KL's log-ratio term has the wrong sign"),
+    M("sac-learn-warmup-off-by-one", "dcmrl_agent/rl/sac.py",
+      "action = agent.act_prior(obs) if step < c.learning_starts else agent.act(obs)",
+      "action = agent.act_prior(obs) if step <= c.learning_starts else agent.act(obs)",
+      SAC_TESTS, "learn() acts from the prior one step longer than learning_starts"),
+    M("sb3-gamma-dropped", "dcmrl_agent/baselines/sac.py",
+      "gamma=c.gamma,", "gamma=0.99,",
+      ("tests/agent/test_learning.py::test_sb3_sac_baseline_learns_to_push_right",), "the SAC baseline ignores the configured discount"),
     # ------------------------------------------------------------------ meta-training (meta/)
     M("meta-actor-q-sign", "dcmrl_agent/meta/actor_critic.py",
       "actor_loss = (alpha * kl - q_pi).mean()", "actor_loss = (alpha * kl + q_pi).mean()",
@@ -148,6 +156,16 @@ MUTATIONS: list[Mutation] = [
     M("contrastive-margin-sign", "dcmrl_agent/meta/contrastive.py",
       "loss = torch.clamp(margin - pos + neg, min=0.0)", "loss = torch.clamp(margin + pos - neg, min=0.0)",
       ("tests/agent/test_contrastive.py",), "the triplet loss pushes positives away and pulls negatives in"),
+    M("train-posterior-context-mean", "dcmrl_agent/meta/train.py",
+      "contexts[post] = rsample(cm, cls, gen)", "contexts[post] = cm",
+      BUFFER_TESTS + ("tests/agent/test_golden.py",), "posterior-mode episodes act on the context's mean, not a sample of it"),
+    M("encoder-features-order", "dcmrl_agent/meta/encoder.py",
+      "column(reward), column(done)", "column(done), column(reward)",
+      ("tests/agent/test_encoder.py",) + BUFFER_TESTS, "transition features put done before reward"),
+    M("policy-not-residual", "dcmrl_agent/meta/agent.py",
+      "return prior_mean + d_mean, (prior_log_std + d_log_std).clamp(self.log_std_min, self.log_std_max)",
+      "return d_mean, d_log_std.clamp(self.log_std_min, self.log_std_max)",
+      META_TESTS + ("tests/agent/test_meta_train.py",), "the skill policy is not a residual on the skill prior"),
     # ------------------------------------------------------------------ GQ-VAE (meta/gqvae.py)
     M("gq-total-weights", "dcmrl_agent/meta/gqvae.py",
       '"total": commitment + self.mu * codebook + recon,', '"total": self.mu * commitment + codebook + recon,',
@@ -164,6 +182,10 @@ MUTATIONS: list[Mutation] = [
       GQ_TESTS + ("tests/agent/test_meta_train.py::test_reconstruction_targets_are_standardised",),
       "the reconstruction target is not divided by sqrt(D)"),
     # ------------------------------------------------------------------ adaptation (adapt.py)
+    M("adapt-buffer-without-conditioning", "dcmrl_agent/adapt.py",
+      "for ep in cond:\n        if ep.high_level_steps:\n            buffer.add_batch",
+      "for ep in cond[:0]:\n        if ep.high_level_steps:\n            buffer.add_batch",
+      ADAPT_TESTS, "fine-tuning's replay buffer does not start with the conditioning transitions"),
     M("infer-last-episode", "dcmrl_agent/adapt.py",
       "feats = torch.cat([episode_features(e) for e in episodes if e.high_level_steps > 0])",
       "feats = torch.cat([episode_features(e) for e in episodes[-1:] if e.high_level_steps > 0])",
@@ -194,6 +216,12 @@ MUTATIONS: list[Mutation] = [
     M("dataset-action-bound", "dcmrl_envs/datasets/common.py",
       "if t and np.abs(act).max() > 1.0:", "if t and np.abs(act).max() > 3.0:",
       ("tests/test_maze_dataset.py::test_check_catches_a_corrupted_dataset",), "the dataset check lets actions up to 3 through"),
+    M("dataset-reward-check", "dcmrl_envs/datasets/common.py",
+      "if np.any(episode.rewards != 0):", "if np.any(episode.rewards < 0):",
+      ("tests/test_maze_dataset.py",), "the dataset check lets positive rewards through"),
+    M("collect-latent-unclipped", "dcmrl_agent/common/collect.py",
+      "z[idx] = np.clip(sample, -latent_bound, latent_bound)", "z[idx] = sample",
+      COLLECT_TESTS, "sampled skills are not clipped to the latent bound"),
     # ------------------------------------------------------------------ envs
     M("maze-success-radius", "dcmrl_envs/maze/env.py",
       "success = dist <= self.success_radius", "success = dist <= 0.5 * self.success_radius",
@@ -224,6 +252,13 @@ MUTATIONS: list[Mutation] = [
     M("stats-iqm-trim", "benchmarks/stats.py",
       "return float(trim_mean(x, 0.25))", "return float(trim_mean(x, 0.1))",
       REPORT_TESTS, "the IQM trims 10% from each end instead of 25%"),
+    M("report-curve-band-90", "benchmarks/report.py",
+      "band = np.array([bootstrap_ci(curves[:, t], seed=t)[1:] for t in range(n)])",
+      "band = np.array([bootstrap_ci(curves[:, t], seed=t, confidence=0.9)[1:] for t in range(n)])",
+      REPORT_TESTS, "the curves' shaded band is a 90% interval",
+      why_survives="the band is only drawn: the report's tests check that curves.png/svg are written, not the "
+      "band's numbers, and the numbers that are reported (results.md, summary) use the same bootstrap_ci at its "
+      "tested default level. Pinning plot internals would churn with the planned switch of the report to rliable"),
     M("stats-value-at-window", "benchmarks/stats.py",
       "return float(y[max(0, episode - window) : episode].mean())", "return float(y[max(0, episode - window + 1) : episode].mean())",
       REPORT_TESTS, "a run's smoothed value averages one episode fewer than the window"),

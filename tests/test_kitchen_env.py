@@ -36,7 +36,7 @@ def offscreen_gl_problem() -> str:
         return "opening a GL context timed out"
     if done.returncode == 0:
         return ""
-    last = (done.stderr.strip().splitlines() or ["exit code %d" % done.returncode])[-1]
+    last = (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
     return last
 
 

@@ -57,3 +57,15 @@ def test_a_skills_reward_is_the_sum_of_its_low_level_rewards():
     assert ep.ret == 78.0 and ep.length == 12
     assert ep.obs[:, 0].tolist() == [0.0, 5.0, 10.0] and ep.next_obs[:, 0].tolist() == [5.0, 10.0, 12.0]
     assert ep.terminated.tolist() == [0.0, 0.0, 0.0]  # truncation is not termination
+
+
+def test_sampled_skills_are_clipped_to_the_latent_bound():
+    def high(obs, idx):  # mean 10 and -10, beyond the bound of 4
+        mean = torch.tensor([[10.0, -10.0]]).expand(obs.shape[0], 2)
+        return mean, torch.full_like(mean, -3.0)
+
+    def low(obs, z):
+        return torch.zeros(obs.shape[0], 1)
+
+    (ep,) = collect_episodes([Counting(10)], high, low, [0], horizon=5, latent_bound=4.0)
+    np.testing.assert_array_equal(ep.skills, np.array([[4.0, -4.0], [4.0, -4.0]], np.float32))

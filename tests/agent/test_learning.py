@@ -65,6 +65,32 @@ def test_klsac_learns_to_push_right():
     assert 1e-3 < agent.kl_coef < 10.0
 
 
+class _FarPrior(torch.nn.Module):
+    """A prior whose samples (~100) cannot be mistaken for the fresh policy's (~0)."""
+
+    def forward(self, obs):
+        return torch.full((*obs.shape[:-1], 1), 100.0), torch.full((*obs.shape[:-1], 1), -5.0)
+
+
+class _Recording(RightBandit):
+    def __init__(self):
+        self.actions = []
+
+    def step(self, action):
+        self.actions.append(float(np.asarray(action).reshape(-1)[0]))
+        return super().step(action)
+
+
+def test_learn_acts_from_the_prior_for_exactly_learning_starts_steps():
+    cfg = dataclasses.replace(sac_preset("smoke"), hidden_sizes=(8,), batch_size=8, buffer_size=100, learning_starts=7)
+    agent = KLSAC(1, 1, cfg, prior=_FarPrior(), seed=0)
+    env = _Recording()
+    learn(agent, env, total_episodes=12, seed=0)
+    from_prior = [a > 50 for a in env.actions]
+    assert from_prior == [True] * 7 + [False] * 5
+    assert agent.n_updates == (12 - 7 + 1) * cfg.gradient_steps  # updates from step learning_starts on
+
+
 # ------------------------------------------------------------------------------------- SB3 baseline
 class RightLine(gym.Env):
     """A 1-D line, x in [-1, 1], start at 0; reward = how far right the step went; 10 steps.
@@ -101,12 +127,18 @@ def test_sb3_sac_baseline_learns_to_push_right(right_line_id, tmp_path, monkeypa
     from dcmrl_agent.common.config import BaselineConfig, SACConfig
     from dcmrl_agent.common.utils import read_csv
 
-    sac = SACConfig(hidden_sizes=(32, 32), lr=3e-3, batch_size=64, buffer_size=2000, learning_starts=50)
+    sac = SACConfig(hidden_sizes=(32, 32), lr=3e-3, batch_size=64, buffer_size=2000, learning_starts=50, gamma=0.95, tau=0.01)
     monkeypatch.setattr(sac_baseline, "baseline_preset", lambda name, domain: BaselineConfig(sac=sac, episodes=40))
     result = sac_baseline.run_sac(right_line_id, 0, str(tmp_path / "sac"), preset="smoke", seed=0, device="cpu")
     assert result.episodes == 40
     returns = [float(r["return"]) for r in read_csv(tmp_path / "sac" / "episodes.csv")]
     assert np.mean(returns[-10:]) > 5.0, returns  # 10 steps: the best return is 10, a random policy's 0
+    # the wrapper handed SB3 the configured hyperparameters
+    from stable_baselines3 import SAC
+
+    model = SAC.load(tmp_path / "sac" / "sb3_sac.zip", device="cpu")
+    assert (model.gamma, model.tau, model.batch_size, model.learning_starts, model.buffer_size) == (0.95, 0.01, 64, 50, 2000)
+    assert model.learning_rate == 3e-3 and model.policy_kwargs["net_arch"] == [32, 32]
 
 
 # --------------------------------------------------------------------------------- the meta-learner

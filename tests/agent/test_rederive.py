@@ -98,6 +98,29 @@ def _meta_agent(**changes) -> MetaAgent:
     return MetaAgent(cfg, 4, 10, skill.prior, torch.Generator().manual_seed(0))
 
 
+def test_the_skill_policy_is_a_residual_on_the_state_dependent_prior():
+    """``pi(z | s, c) = N(prior_mean(s) + d_mean, exp(prior_log_std(s) + d_log_std))``: with the
+    residual head zeroed it is exactly the prior, and it starts close to it."""
+    agent = _meta_agent()
+    obs = torch.randn(7, 4, generator=torch.Generator().manual_seed(0)) * 3
+    ctx = torch.randn(7, agent.config.context_dim, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        pm, pls = agent.prior(obs)
+        mean, log_std = agent.policy(obs, ctx, pm, pls)
+        assert float((mean - pm).abs().max()) < 0.05 and float((log_std - pls).abs().max()) < 0.05  # starts at the prior
+        agent.policy.head.linear.weight.zero_()
+        agent.policy.head.linear.bias.zero_()
+        mean, log_std = agent.policy(obs, ctx, pm, pls)
+        torch.testing.assert_close(mean, pm)
+        torch.testing.assert_close(log_std, pls.clamp(agent.config.log_std_min, agent.config.log_std_max))
+        d = agent.policy.head.linear.bias
+        d[:10] = 0.5  # a residual of +0.5 on every mean, +0.25 on every log-std
+        d[10:] = 0.25
+        mean, log_std = agent.policy(obs, ctx, pm, pls)
+        torch.testing.assert_close(mean, pm + 0.5)
+        torch.testing.assert_close(log_std, (pls + 0.25).clamp(agent.config.log_std_min, agent.config.log_std_max))
+
+
 def test_meta_actor_critic_losses_per_task_alpha_and_next_state_prior():
     agent = _meta_agent(gamma=0.95)
     T, B, ctx_dim = 2, 32, agent.config.context_dim
