@@ -372,11 +372,11 @@ def main(argv: Optional[list[str]] = None) -> int:
 
     # ---- the table
     print()
-    print(f"| {'mutation':32s} | {'file':36s} | {'result':16s} | {'seconds':>7s} | first failing test |")
-    print(f"| {'-' * 32} | {'-' * 36} | {'-' * 16} | {'-' * 7}:| --- |")
+    print(f"| {'mutation':34s} | {'file':36s} | {'result':16s} | {'seconds':>7s} | first failing test |")
+    print(f"| {'-' * 34} | {'-' * 36} | {'-' * 16} | {'-' * 7}:| --- |")
     for m, status, seconds, detail in rows:
         first = detail.splitlines()[0] if status.startswith("caught") and detail else ""
-        print(f"| {m.id:32s} | {m.file:36s} | {status:16s} | {seconds:7.1f} | {first} |")
+        print(f"| {m.id:34s} | {m.file:36s} | {status:16s} | {seconds:7.1f} | {first} |")
     caught = sum(s.startswith("caught") for _, s, _, _ in rows)
     survived = [m for m, s, _, _ in rows if s == "survived"]
     errors = [(m, d) for m, s, _, d in rows if s == "ERROR"]
