@@ -111,6 +111,7 @@ def test_stages_are_shared_and_keyed_by_config():
 
 
 # ---------------------------------------------------------------------------------------------- running
+@pytest.mark.slow
 def test_run_resume_skips_finished_and_reruns_a_broken_trial(tmp_path, monkeypatch):
     suite = write_suite(tmp_path, SMALL)
     out = tmp_path / "out"
@@ -146,6 +147,7 @@ def test_run_resume_skips_finished_and_reruns_a_broken_trial(tmp_path, monkeypat
         assert (out / name).stat().st_size > 100
 
 
+@pytest.mark.slow
 def test_maze_smoke_suite_end_to_end(tmp_path):
     out = tmp_path / "smoke"
     assert runner.main(["maze-smoke", "--out", str(out), "--no-progress", "--report"]) == 0
@@ -165,6 +167,7 @@ def test_maze_smoke_suite_end_to_end(tmp_path):
     assert (out / "meta_training.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_ray_backend_runs_the_same_stages(tmp_path):
     pytest.importorskip("ray")
     short = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))  # Ray's socket paths must stay short
