@@ -13,13 +13,18 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
 from pathlib import Path
 
 import torch
 
-from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_checkpoint, load_config_json, save_checkpoint, save_config_json
+from dcmrl_agent.common.checkpoint import (
+    CHECKPOINT_NAME,
+    load_checkpoint,
+    load_config_json,
+    save_checkpoint,
+    save_config_json,
+)
 from dcmrl_agent.pretrained import INDEX, ROOT, list_pretrained
 
 

@@ -86,7 +86,9 @@ def test_adaptation_infers_the_context_once_from_the_conditioning_transitions(tm
     from dcmrl_agent.meta.agent import load_meta_agent
 
     meta = untrained_meta_run(tmp_path)
-    cfg = AdaptConfig(condition_episodes=2, episodes=2, max_episode_steps=30, batch_size=8, buffer_size=100, checkpoint_every=1)
+    # the conditioning episodes kept in the buffer (not the default) so the test can read them back
+    cfg = AdaptConfig(condition_episodes=2, episodes=2, max_episode_steps=30, batch_size=8, buffer_size=100, checkpoint_every=1,
+                      buffer_includes_conditioning=True, learning_starts=1)  # fmt: skip
     result = adapt(cfg, meta, "DCMRLMaze-target-v0", 0, tmp_path / "adapt", device="cpu", progress_bar=False)
     ctx_file = json.loads((tmp_path / "adapt" / "context.json").read_text())["context"]
     state = load_checkpoint(os.path.join(tmp_path / "adapt", CHECKPOINT_NAME), ["context", "buffer"])

@@ -1,10 +1,12 @@
 """Direction of every learnable KL coefficient, and which coefficient each mode's loss uses.
 
-The semantics, stated once (today's code): a learnable coefficient ``exp(log_coef)`` is trained by
-the loss ``log_coef * (target - KL)``, so **one optimiser step with its KL above its target raises
-it, and one with its KL below its target lowers it**. If the coefficients are ever made
-increase-only (they may rise but never fall), change :data:`BELOW_TARGET_LOWERS` to ``False``: a
-step below the target must then leave the coefficient where it was.
+The semantics, stated once: a learnable coefficient ``exp(log_coef)`` is trained by the loss
+``log_coef * (target - KL)``, so **one optimiser step with its KL above its target raises it**.
+Meta-training's and fine-tuning's coefficients are increase-only, as in the public SiMPL code
+(``allow_decrease=False``, ``increasing_alpha=True``; their loss is ``log_coef * min(target - KL, 0)``):
+a step below the target leaves them where they were (:data:`BELOW_TARGET_LOWERS` = ``False``).
+KL-SAC's (the SPiRL baseline's learner) is two-way: below its target it falls
+(:data:`KLSAC_BELOW_TARGET_LOWERS`).
 
 Covered: the four meta-training coefficients (``policy_prior``, ``policy_post``, ``enc_prior``,
 ``enc_post``, each for its own mode: prior-mode KLs only move prior-mode coefficients), the
@@ -34,18 +36,20 @@ from dcmrl_agent.rl.replay import ReplayBuffer
 from dcmrl_agent.rl.sac import KLSAC
 from dcmrl_agent.skills.model import SkillModel
 
-#: today: a coefficient falls when its KL is below its target (False = increase-only coefficients)
-BELOW_TARGET_LOWERS = True
+#: meta-training and fine-tuning: increase-only coefficients (the public code's default)
+BELOW_TARGET_LOWERS = False
+#: KL-SAC: a coefficient falls when its KL is below its target
+KLSAC_BELOW_TARGET_LOWERS = True
 
 
-def assert_moved(name: str, before: float, after: float, kl_above_target: bool) -> None:
+def assert_moved(name: str, before: float, after: float, kl_above_target: bool, lowers: bool = BELOW_TARGET_LOWERS) -> None:
     """The one statement of the semantics above."""
     if kl_above_target:
         assert after > before, f"{name}: KL above its target, but the coefficient went {before:.6g} -> {after:.6g}"
-    elif BELOW_TARGET_LOWERS:
+    elif lowers:
         assert after < before, f"{name}: KL below its target, but the coefficient went {before:.6g} -> {after:.6g}"
     else:
-        assert after == pytest.approx(before, rel=1e-9), f"{name}: increase-only, but it fell {before:.6g} -> {after:.6g}"
+        assert after == pytest.approx(before, rel=1e-6), f"{name}: increase-only, but it fell {before:.6g} -> {after:.6g}"
 
 
 # --------------------------------------------------------------------------------- meta-training
@@ -183,9 +187,10 @@ def test_each_mode_is_penalised_with_its_own_coefficients():
     encoder = (T_PRIOR * 3.0 * enc_kl(1.0) + T_POST * 0.25 * enc_kl(2.0)) / T
     assert float(stats["loss/actor"]) == pytest.approx(actor, rel=2e-3)
     assert float(stats["loss/encoder_kl"]) == pytest.approx(encoder, rel=1e-4)
+    gap = (lambda g: min(g, 0.0)) if not BELOW_TARGET_LOWERS else (lambda g: g)  # increase-only: only KLs above target count
     coef_loss = (
-        math.log(2.0) * (1.0 - policy_kl(1.0)) + math.log(0.5) * (2.0 - policy_kl(2.0))
-        + math.log(3.0) * (40.0 - enc_kl(1.0)) + math.log(0.25) * (60.0 - enc_kl(2.0))
+        math.log(2.0) * gap(1.0 - policy_kl(1.0)) + math.log(0.5) * gap(2.0 - policy_kl(2.0))
+        + math.log(3.0) * gap(40.0 - enc_kl(1.0)) + math.log(0.25) * gap(60.0 - enc_kl(2.0))
     )  # fmt: skip
     assert float(stats["loss/kl_coefs"]) == pytest.approx(coef_loss, rel=1e-3)
     for name, value in (("policy_prior", 2.0), ("policy_post", 0.5), ("enc_prior", 3.0), ("enc_post", 0.25)):
@@ -199,7 +204,7 @@ def test_adaptation_coefficient_moves_toward_its_target(tmp_path, above, untrain
 
     meta = untrained_meta_run(tmp_path)
     cfg = AdaptConfig(condition_episodes=1, episodes=1, max_episode_steps=20, batch_size=8, buffer_size=100,
-                      target_kl=0.0 if above else 1e3, init_kl_coef=0.1, lr=1e-2)  # fmt: skip
+                      target_kl=0.0 if above else 1e3, init_kl_coef=0.1, lr=1e-2, learning_starts=1)  # fmt: skip
     adapt(cfg, meta, "DCMRLMaze-target-v0", 0, tmp_path / "adapt", device="cpu", progress_bar=False)
     state = load_checkpoint(tmp_path / "adapt" / CHECKPOINT_NAME, ["log_kl_coef"])
     assert_moved("adaptation", 0.1, float(state["log_kl_coef"].exp()), above)
@@ -214,7 +219,7 @@ def test_klsac_coefficient_moves_toward_its_target_in_one_step(above):
     buf = ReplayBuffer(3, 2, 64)
     buf.add_batch(rng.normal(size=(64, 3)), rng.normal(size=(64, 2)), rng.normal(size=64), rng.normal(size=(64, 3)), np.zeros(64))
     agent.update(buf.sample(32, agent.generator))
-    assert_moved("KL-SAC", 0.1, agent.kl_coef, above)
+    assert_moved("KL-SAC", 0.1, agent.kl_coef, above, lowers=KLSAC_BELOW_TARGET_LOWERS)
 
 
 def test_adaptation_starts_from_the_posterior_mode_coefficient(tmp_path, untrained_meta_run):

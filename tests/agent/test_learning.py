@@ -123,12 +123,13 @@ def right_line_id():
 
 
 def test_sb3_sac_baseline_learns_to_push_right(right_line_id, tmp_path, monkeypatch):
+    import dcmrl_agent.baselines.common as baselines_common
     import dcmrl_agent.baselines.sac as sac_baseline
     from dcmrl_agent.common.config import BaselineConfig, SACConfig
     from dcmrl_agent.common.utils import read_csv
 
     sac = SACConfig(hidden_sizes=(32, 32), lr=3e-3, batch_size=64, buffer_size=2000, learning_starts=50, gamma=0.95, tau=0.01)
-    monkeypatch.setattr(sac_baseline, "baseline_preset", lambda name, domain: BaselineConfig(sac=sac, episodes=40))
+    monkeypatch.setattr(baselines_common, "baseline_preset", lambda name, domain: BaselineConfig(sac=sac, episodes=40))
     result = sac_baseline.run_sac(right_line_id, 0, str(tmp_path / "sac"), preset="smoke", seed=0, device="cpu")
     assert result.episodes == 40
     returns = [float(r["return"]) for r in read_csv(tmp_path / "sac" / "episodes.csv")]

@@ -119,7 +119,8 @@ def test_meta_training_writes_only_prior_mode_episodes_to_the_encoder_buffer(tmp
     from dcmrl_agent.meta.train import meta_train
 
     skills = untrained_skills(tmp_path / "skills")
-    cfg = dataclasses.replace(meta_preset("smoke"), encoder_episodes=10, epochs=1)
+    # a warm-up of exactly one prior-mode round (its transition targets met by one episode)
+    cfg = dataclasses.replace(meta_preset("smoke"), encoder_episodes=10, epochs=1, warmup_encoder_transitions=1, warmup_ac_transitions=1)
     meta_train(cfg, "DCMRLMaze-train10-v0", skills, tmp_path / "run", device="cpu", progress_bar=False)
     state = load_checkpoint(os.path.join(tmp_path / "run", CHECKPOINT_NAME), ["buffers"])
     for task in range(2):
