@@ -84,6 +84,24 @@ def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
     return v if n <= limit else v * (limit / n)
 
 
+#: arm postures at the end of each script's first approach move, recorded from the deterministic
+#: expert's runs from reset (noise 0): joint-space transits between subtasks head for these
+APPROACH_POSTURES: dict[str, tuple[float, ...]] = {
+    "bottom burner": (-0.944, -1.450, 1.415, -2.468, 0.071, 1.572, 1.304),
+    "top burner": (-0.931, -1.287, 1.214, -2.361, -0.023, 1.493, 1.143),
+    "light switch": (-0.805, -1.219, 1.269, -2.612, 0.036, 1.913, 1.079),
+    "slide cabinet": (-0.404, -0.703, 0.524, -2.159, -0.173, 1.501, 0.504),
+    "hinge cabinet": (-1.068, -0.880, 1.269, -1.393, -0.064, 0.979, 0.883),
+    "microwave": (-0.945, -1.763, 2.010, -1.580, -0.427, 0.914, 2.327),
+    "kettle": (0.059, -1.369, 2.269, -2.803, -0.235, 1.045, 0.918),
+}
+#: the fingers each script starts with (closed: the scripts that push with the closed hand)
+_START_GRIP = {"light switch": -1.0, "slide cabinet": -1.0}
+#: (previous, next) subtasks without that transit: after the hinge cabinet the open door's handle
+#: lies on the joint-space path to the slide cabinet
+_NO_TRANSIT = {("hinge cabinet", "slide cabinet")}
+
+
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
 class ExpertConfig:
@@ -140,14 +158,32 @@ class ExpertConfig:
     """microwave door angle (rad, opening) where the pull stops (it counts beyond about 0.45)"""
     microwave_grasp_back: float = 0.012
     """how far (m) in front of the microwave handle's axis the hand grasps"""
-    microwave_yaw_follow: float = 0.6
+    microwave_yaw_follow: float = 0.0
     """fraction of the microwave door's rotation the hand follows"""
     hinge_stop: float = 1.22
     """hinge door angle (rad) where the pull stops (it counts beyond about 1.15)"""
-    hinge_yaw_follow: float = 0.5
+    hinge_yaw_follow: float = -0.3
     """fraction of the hinge door's rotation the hand follows"""
-    hinge_exit_drop: float = 0.3
-    """after the hinge cabinet the hand drops this far (m), below the open door, before moving on"""
+    hinge_exit_drop: float = 0.15
+    """after the hinge cabinet the hand drops this far (m) before moving on"""
+    hinge_exit_drop_slide: float = 0.3
+    """the same drop when the slide cabinet comes next: the hand goes below the open door (its
+    handle is in the way) and then straight to the slide cabinet"""
+    transit: tuple[str, ...] = ("all",)
+    """before these subtasks (``"all"``: every one after the first) the arm transits in joint space
+    to the subtask's recorded approach posture (:data:`APPROACH_POSTURES`)"""
+    transit_first: bool = True
+    """whether the first subtask starts with that transit too (from the start posture)"""
+    transit_tol: float = 0.15
+    """that transit ends once every arm joint is within this (rad) of the posture"""
+    transit_steps: int = 40
+    """most steps of that transit"""
+    keep_direction: bool = True
+    """scale a step's joint speeds down together when one joint's action would leave [-1, 1]
+    (instead of clipping that joint alone, which bends the motion)"""
+    transit_speed: float = 1.5
+    """cap (rad/s) on the fastest joint of a joint-space transit (0: cap the speeds' norm at
+    ``max_joint_speed``)"""
 
     @staticmethod
     def deterministic() -> ExpertConfig:
@@ -241,6 +277,7 @@ class KitchenExpert:
         self.subtask_index = 0
         self.succeeded: list[str] = []
         self.done = False
+        self._next_subtask: Optional[str] = None
         self._script = self._episode()
         self._last_grip = OPEN
 
@@ -285,15 +322,32 @@ class KitchenExpert:
     def _action(self, cmd: _Command) -> np.ndarray:
         d = self.data
         q = d.qpos[:N_ARM]
+        cfg = self.config
         if cmd.qpos is not None:
-            dq = (cmd.qpos - q) * (self.config.gain / self._dt) * cmd.speed
-            dq = _clip_norm(dq, self.config.max_joint_speed)
+            dq = (cmd.qpos - q) * (cfg.gain / self._dt) * cmd.speed
+            if cfg.transit_speed > 0:  # the fastest joint at the cap, the others in proportion
+                top = float(np.max(np.abs(dq)))
+                if top > cfg.transit_speed:
+                    dq *= cfg.transit_speed / top
+            else:
+                dq = _clip_norm(dq, cfg.max_joint_speed)
         else:
             dq = self._osc(cmd.pos, cmd.rot, cmd.speed)
         dt = self._dt
-        force = self._joint_damping * dq + d.qfrc_bias[:N_ARM] + self._kp * self.config.feedforward * dq * dt
+        per_dq = self._joint_damping + self._kp * cfg.feedforward * dt
+        bias = d.qfrc_bias[:N_ARM]
+        full = 2.0 * self._kp * dt  # the force of a full (+-1) action
+        if cfg.keep_direction:
+            # scale dq down (all joints alike) so that no joint's action leaves [-1, 1]: clipping
+            # joint by joint would bend the motion off its direction
+            room = full - np.sign(dq) * bias
+            need = np.abs(per_dq * dq)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scale = np.where(need > 1e-9, np.maximum(room, 0.0) / need, np.inf)
+            dq = dq * min(1.0, float(np.min(scale)))
+        force = per_dq * dq + bias
         action = np.empty(9)
-        action[:N_ARM] = force / (2.0 * self._kp * dt)
+        action[:N_ARM] = force / full
         action[N_ARM:] = cmd.grip
         return action
 
@@ -466,10 +520,24 @@ class KitchenExpert:
         }
         for k, name in enumerate(self.subtasks):
             self.subtask_index = k
-            if k > 0 and self.subtasks[k - 1] in cfg.home_after:
+            self._next_subtask = self.subtasks[k + 1] if k + 1 < len(self.subtasks) else None
+            after = self.subtasks[k - 1] if k > 0 else None
+            if (
+                (k > 0 or cfg.transit_first)
+                and ("all" in cfg.transit or name in cfg.transit)
+                and (after, name) not in _NO_TRANSIT
+            ):
+                yield from self._home(
+                    _START_GRIP.get(name, OPEN),
+                    max_steps=cfg.transit_steps,
+                    q_target=np.asarray(APPROACH_POSTURES[name]),
+                    tol=cfg.transit_tol,
+                )
+            elif k > 0 and self.subtasks[k - 1] in cfg.home_after:
                 yield from self._home(OPEN, max_steps=cfg.home_steps, tol=cfg.home_tol)
             start = self.steps
-            for cmd in scripts[name]():
+            self._current = scripts[name]()
+            for cmd in self._current:
                 yield cmd
                 if self.steps - start > self.max_steps_per_subtask:
                     break  # give up on this one, go on with the next
@@ -654,7 +722,11 @@ class KitchenExpert:
                 yaw_follow=self.config.hinge_yaw_follow,
                 lead=self.config.door_lead,
                 pull_speed=self.config.door_pull_speed,
-                exit_drop=self.config.hinge_exit_drop,
+                exit_drop=(
+                    self.config.hinge_exit_drop_slide
+                    if self._next_subtask == "slide cabinet"
+                    else self.config.hinge_exit_drop
+                ),
             )
         )
 
