@@ -166,9 +166,12 @@ class ExpertConfig:
     """fraction of the hinge door's rotation the hand follows"""
     hinge_exit_drop: float = 0.15
     """after the hinge cabinet the hand drops this far (m) before moving on"""
-    hinge_exit_drop_slide: float = 0.3
-    """the same drop when the slide cabinet comes next: the hand goes below the open door (its
-    handle is in the way) and then straight to the slide cabinet"""
+    hinge_exit_deep: float = 0.3
+    """the drop when one of ``hinge_deep_before`` comes next: the hand goes below the open door's
+    lower edge first (on the way to the slide cabinet the door's handle is in the way, on the way
+    to the top burner its free edge, which the arm would push shut over the knob)"""
+    hinge_deep_before: tuple[str, ...] = ("slide cabinet", "top burner")
+    """the subtasks that take the deep exit"""
     transit: tuple[str, ...] = ("all",)
     """before these subtasks (``"all"``: every one after the first) the arm transits in joint space
     to the subtask's recorded approach posture (:data:`APPROACH_POSTURES`)"""
@@ -684,7 +687,7 @@ class KitchenExpert:
         yield from self._hold(OPEN, 2)
         rot_now = self.ee_rot()
         yield from self._move(self.ee_pos() - 0.1 * rot_now[:, 2], rot_now, OPEN, tol=0.03, rot_tol=0.3, max_steps=25)
-        if exit_drop > 0:  # below the open door's lower edge before going anywhere else
+        if exit_drop > 0:  # clear of the open door before going anywhere else
             yield from self._move(
                 self.ee_pos() - np.array([0.0, 0.0, exit_drop]), None, OPEN, tol=0.04, rot_tol=0.4, max_steps=25
             )
@@ -723,8 +726,8 @@ class KitchenExpert:
                 lead=self.config.door_lead,
                 pull_speed=self.config.door_pull_speed,
                 exit_drop=(
-                    self.config.hinge_exit_drop_slide
-                    if self._next_subtask == "slide cabinet"
+                    self.config.hinge_exit_deep
+                    if self._next_subtask in self.config.hinge_deep_before
                     else self.config.hinge_exit_drop
                 ),
             )
