@@ -36,7 +36,7 @@ def solve(env: DCMRLKitchenEnv, name: str, seed: int, noise: float, max_steps: i
     return False, max_steps
 
 
-@pytest.mark.parametrize("name", ["light switch", "slide cabinet", "kettle"])
+@pytest.mark.parametrize("name", KITCHEN_SUBTASKS)
 def test_expert_solves_a_subtask_with_noise(env, name):
     solved, steps = solve(env, name, seed=0, noise=0.1)
     assert solved, f"{name} not solved"
@@ -115,8 +115,10 @@ def test_bad_input():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", KITCHEN_SUBTASKS)
 def test_every_subtask_from_reset_with_noise(env, name):
-    results = [solve(env, name, seed=100 + s, noise=0.1)[0] for s in range(10)]
-    assert sum(results) >= 9, f"{name}: {sum(results)}/10"
+    results = [solve(env, name, seed=100 + s, noise=0.1) for s in range(10)]
+    solved = [steps for ok, steps in results if ok]
+    assert len(solved) >= 9, f"{name}: {len(solved)}/10"
+    assert np.mean(solved) <= 70, f"{name}: {np.mean(solved):.0f} steps on average"
 
 
 @pytest.mark.slow
@@ -124,17 +126,20 @@ def test_chained_four_subtask_episodes():
     rng = np.random.default_rng(2024)
     orders = [[KITCHEN_SUBTASKS[i] for i in rng.permutation(7)[:4]] for _ in range(5)]
     e = DCMRLKitchenEnv(tasks=orders)
-    credited = []
+    credited, within = [], []
     for k in range(len(orders)):
         e.reset(seed=k, options={"task_id": k})
         expert = KitchenExpert(e, None, np.random.default_rng(k), noise=0.1)
-        info = {"completed": ()}
-        for _ in range(1200):
+        info, steps = {"completed": ()}, 0
+        while steps < 1200:
             _, _, terminated, _, info = e.step(expert(None))
+            steps += 1
             if terminated or expert.done:
                 break
         credited.append(len(info["completed"]))
+        within.append(len(info["completed"]) == 4 and steps <= 280)  # the tasks' time limit
     assert sum(c == 4 for c in credited) >= 4, credited
+    assert sum(within) >= 4, (credited, within)
     e.close()
 
 

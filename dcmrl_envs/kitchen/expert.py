@@ -9,7 +9,8 @@ Control, from the bottom up:
   ``ctrl = q + 2 a dt`` (``dt = 0.08 s``); the servos (``kp``) fight joint damping and gravity, with no
   gravity compensation. To move a joint at ``dq`` the expert asks for the servo force that balances
   damping and the bias force at that speed, plus a feed-forward of the motion within the step:
-  ``a = (damping dq + qfrc_bias + kp c dq dt) / (2 kp dt)``.
+  ``a = (damping dq + qfrc_bias + kp c dq dt) / (2 kp dt)``. Where one joint's action would leave
+  ``[-1, 1]``, all the step's joint speeds are scaled down together, so the motion keeps its direction.
 * **Operational-space control** on the ``end_effector`` site: position and orientation error
   (clipped per step), Jacobian from ``mujoco.mj_jacSite``, damped least squares, a null-space pull
   to the reset posture, and joint-limit handling (a joint about to leave its soft band is locked and
@@ -20,10 +21,12 @@ Control, from the bottom up:
   handle, pull along the door's arc, regrasp on slip), kettle (hand rolled 90 degrees around the
   horizontal handle, lift, carry, lower, release, back out).
 * **Chaining**: :class:`KitchenExpert` runs the scripts of a list of subtasks one after the other.
-  Each script ends with a short retreat; from there the hand goes straight to the next approach,
-  except after the subtasks in ``ExpertConfig.home_after`` (microwave, slide cabinet), which are
-  followed by a short joint-space transit towards the reset posture. Scripts stop once their
-  subtask counts (with a small margin) rather than pushing on to the goal.
+  Before each script (the first one too) the arm transits in joint space to that subtask's approach
+  posture (:data:`APPROACH_POSTURES`, recorded from the expert's own runs from reset), the fastest
+  joint at its speed cap: a straight line in joint space is the quickest move for speed-limited
+  joints and puts every subtask back into a known posture. Where the open hinge door is in the way
+  (hinge cabinet, then slide cabinet) the hand drops below the door and goes straight instead.
+  Scripts stop once their subtask counts (with a small margin) rather than pushing on to the goal.
 
 Randomisation for dataset diversity (start pose, waypoint offsets, speed, hold times) is drawn from
 the explicit ``rng`` given to the expert; action noise too. Nothing uses a global RNG.
@@ -144,8 +147,8 @@ class ExpertConfig:
     slide_stop: float = 0.15
     """slide cabinet opening (m) where the push stops (it counts beyond about 0.07)"""
     home_after: tuple[str, ...] = ("microwave", "slide cabinet")
-    """subtasks after which the arm transits (joint space) towards the reset posture before the next
-    one; after the others the hand goes straight from its retreat to the next approach"""
+    """where a subtask goes without the approach transit (``transit``): the subtasks after which the
+    arm first transits (joint space) towards the reset posture"""
     home_steps: int = 40
     """most steps of that transit"""
     home_tol: float = 0.2
@@ -788,4 +791,13 @@ def run_expert_episode(
     return {"solved": sorted(first, key=first.get), "steps": steps, "first_complete": first}
 
 
-__all__ = ["ExpertConfig", "KitchenExpert", "rot_x", "rot_y", "rot_z", "rotation_error", "run_expert_episode"]
+__all__ = [
+    "APPROACH_POSTURES",
+    "ExpertConfig",
+    "KitchenExpert",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "rotation_error",
+    "run_expert_episode",
+]
