@@ -9,7 +9,8 @@ Control, from the bottom up:
   ``ctrl = q + 2 a dt`` (``dt = 0.08 s``); the servos (``kp``) fight joint damping and gravity, with no
   gravity compensation. To move a joint at ``dq`` the expert asks for the servo force that balances
   damping and the bias force at that speed, plus a feed-forward of the motion within the step:
-  ``a = (damping dq + qfrc_bias + kp c dq dt) / (2 kp dt)``.
+  ``a = (damping dq + qfrc_bias + kp c dq dt) / (2 kp dt)``. Where one joint's action would leave
+  ``[-1, 1]``, all the step's joint speeds are scaled down together, so the motion keeps its direction.
 * **Operational-space control** on the ``end_effector`` site: position and orientation error
   (clipped per step), Jacobian from ``mujoco.mj_jacSite``, damped least squares, a null-space pull
   to the reset posture, and joint-limit handling (a joint about to leave its soft band is locked and
@@ -20,10 +21,12 @@ Control, from the bottom up:
   handle, pull along the door's arc, regrasp on slip), kettle (hand rolled 90 degrees around the
   horizontal handle, lift, carry, lower, release, back out).
 * **Chaining**: :class:`KitchenExpert` runs the scripts of a list of subtasks one after the other.
-  Each script ends with a short retreat; from there the hand goes straight to the next approach,
-  except after the subtasks in ``ExpertConfig.home_after`` (microwave, slide cabinet), which are
-  followed by a short joint-space transit towards the reset posture. Scripts stop once their
-  subtask counts (with a small margin) rather than pushing on to the goal.
+  Before each script (the first one too) the arm transits in joint space to that subtask's approach
+  posture (:data:`APPROACH_POSTURES`, recorded from the expert's own runs from reset), the fastest
+  joint at its speed cap: a straight line in joint space is the quickest move for speed-limited
+  joints and puts every subtask back into a known posture. Where the open hinge door is in the way
+  (hinge cabinet, then slide cabinet) the hand drops below the door and goes straight instead.
+  Scripts stop once their subtask counts (with a small margin) rather than pushing on to the goal.
 
 Randomisation for dataset diversity (start pose, waypoint offsets, speed, hold times) is drawn from
 the explicit ``rng`` given to the expert; action noise too. Nothing uses a global RNG.
@@ -84,6 +87,24 @@ def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
     return v if n <= limit else v * (limit / n)
 
 
+#: arm postures at the end of each script's first approach move, recorded from the deterministic
+#: expert's runs from reset (noise 0): joint-space transits between subtasks head for these
+APPROACH_POSTURES: dict[str, tuple[float, ...]] = {
+    "bottom burner": (-0.944, -1.450, 1.415, -2.468, 0.071, 1.572, 1.304),
+    "top burner": (-0.931, -1.287, 1.214, -2.361, -0.023, 1.493, 1.143),
+    "light switch": (-0.805, -1.219, 1.269, -2.612, 0.036, 1.913, 1.079),
+    "slide cabinet": (-0.404, -0.703, 0.524, -2.159, -0.173, 1.501, 0.504),
+    "hinge cabinet": (-1.068, -0.880, 1.269, -1.393, -0.064, 0.979, 0.883),
+    "microwave": (-0.945, -1.763, 2.010, -1.580, -0.427, 0.914, 2.327),
+    "kettle": (0.059, -1.369, 2.269, -2.803, -0.235, 1.045, 0.918),
+}
+#: the fingers each script starts with (closed: the scripts that push with the closed hand)
+_START_GRIP = {"light switch": -1.0, "slide cabinet": -1.0}
+#: (previous, next) subtasks without that transit: after the hinge cabinet the open door's handle
+#: lies on the joint-space path to the slide cabinet
+_NO_TRANSIT = {("hinge cabinet", "slide cabinet")}
+
+
 # --------------------------------------------------------------------------- configuration
 @dataclass(frozen=True)
 class ExpertConfig:
@@ -126,8 +147,8 @@ class ExpertConfig:
     slide_stop: float = 0.15
     """slide cabinet opening (m) where the push stops (it counts beyond about 0.07)"""
     home_after: tuple[str, ...] = ("microwave", "slide cabinet")
-    """subtasks after which the arm transits (joint space) towards the reset posture before the next
-    one; after the others the hand goes straight from its retreat to the next approach"""
+    """where a subtask goes without the approach transit (``transit``): the subtasks after which the
+    arm first transits (joint space) towards the reset posture"""
     home_steps: int = 40
     """most steps of that transit"""
     home_tol: float = 0.2
@@ -140,14 +161,35 @@ class ExpertConfig:
     """microwave door angle (rad, opening) where the pull stops (it counts beyond about 0.45)"""
     microwave_grasp_back: float = 0.012
     """how far (m) in front of the microwave handle's axis the hand grasps"""
-    microwave_yaw_follow: float = 0.6
+    microwave_yaw_follow: float = 0.0
     """fraction of the microwave door's rotation the hand follows"""
     hinge_stop: float = 1.22
     """hinge door angle (rad) where the pull stops (it counts beyond about 1.15)"""
-    hinge_yaw_follow: float = 0.5
+    hinge_yaw_follow: float = -0.3
     """fraction of the hinge door's rotation the hand follows"""
-    hinge_exit_drop: float = 0.3
-    """after the hinge cabinet the hand drops this far (m), below the open door, before moving on"""
+    hinge_exit_drop: float = 0.15
+    """after the hinge cabinet the hand drops this far (m) before moving on"""
+    hinge_exit_deep: float = 0.3
+    """the drop when one of ``hinge_deep_before`` comes next: the hand goes below the open door's
+    lower edge first (on the way to the slide cabinet the door's handle is in the way, on the way
+    to the top burner its free edge, which the arm would push shut over the knob)"""
+    hinge_deep_before: tuple[str, ...] = ("slide cabinet", "top burner")
+    """the subtasks that take the deep exit"""
+    transit: tuple[str, ...] = ("all",)
+    """before these subtasks (``"all"``: every one after the first) the arm transits in joint space
+    to the subtask's recorded approach posture (:data:`APPROACH_POSTURES`)"""
+    transit_first: bool = True
+    """whether the first subtask starts with that transit too (from the start posture)"""
+    transit_tol: float = 0.15
+    """that transit ends once every arm joint is within this (rad) of the posture"""
+    transit_steps: int = 40
+    """most steps of that transit"""
+    keep_direction: bool = True
+    """scale a step's joint speeds down together when one joint's action would leave [-1, 1]
+    (instead of clipping that joint alone, which bends the motion)"""
+    transit_speed: float = 1.5
+    """cap (rad/s) on the fastest joint of a joint-space transit (0: cap the speeds' norm at
+    ``max_joint_speed``)"""
 
     @staticmethod
     def deterministic() -> ExpertConfig:
@@ -241,6 +283,7 @@ class KitchenExpert:
         self.subtask_index = 0
         self.succeeded: list[str] = []
         self.done = False
+        self._next_subtask: Optional[str] = None
         self._script = self._episode()
         self._last_grip = OPEN
 
@@ -285,15 +328,32 @@ class KitchenExpert:
     def _action(self, cmd: _Command) -> np.ndarray:
         d = self.data
         q = d.qpos[:N_ARM]
+        cfg = self.config
         if cmd.qpos is not None:
-            dq = (cmd.qpos - q) * (self.config.gain / self._dt) * cmd.speed
-            dq = _clip_norm(dq, self.config.max_joint_speed)
+            dq = (cmd.qpos - q) * (cfg.gain / self._dt) * cmd.speed
+            if cfg.transit_speed > 0:  # the fastest joint at the cap, the others in proportion
+                top = float(np.max(np.abs(dq)))
+                if top > cfg.transit_speed:
+                    dq *= cfg.transit_speed / top
+            else:
+                dq = _clip_norm(dq, cfg.max_joint_speed)
         else:
             dq = self._osc(cmd.pos, cmd.rot, cmd.speed)
         dt = self._dt
-        force = self._joint_damping * dq + d.qfrc_bias[:N_ARM] + self._kp * self.config.feedforward * dq * dt
+        per_dq = self._joint_damping + self._kp * cfg.feedforward * dt
+        bias = d.qfrc_bias[:N_ARM]
+        full = 2.0 * self._kp * dt  # the force of a full (+-1) action
+        if cfg.keep_direction:
+            # scale dq down (all joints alike) so that no joint's action leaves [-1, 1]: clipping
+            # joint by joint would bend the motion off its direction
+            room = full - np.sign(dq) * bias
+            need = np.abs(per_dq * dq)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scale = np.where(need > 1e-9, np.maximum(room, 0.0) / need, np.inf)
+            dq = dq * min(1.0, float(np.min(scale)))
+        force = per_dq * dq + bias
         action = np.empty(9)
-        action[:N_ARM] = force / (2.0 * self._kp * dt)
+        action[:N_ARM] = force / full
         action[N_ARM:] = cmd.grip
         return action
 
@@ -466,10 +526,24 @@ class KitchenExpert:
         }
         for k, name in enumerate(self.subtasks):
             self.subtask_index = k
-            if k > 0 and self.subtasks[k - 1] in cfg.home_after:
+            self._next_subtask = self.subtasks[k + 1] if k + 1 < len(self.subtasks) else None
+            after = self.subtasks[k - 1] if k > 0 else None
+            if (
+                (k > 0 or cfg.transit_first)
+                and ("all" in cfg.transit or name in cfg.transit)
+                and (after, name) not in _NO_TRANSIT
+            ):
+                yield from self._home(
+                    _START_GRIP.get(name, OPEN),
+                    max_steps=cfg.transit_steps,
+                    q_target=np.asarray(APPROACH_POSTURES[name]),
+                    tol=cfg.transit_tol,
+                )
+            elif k > 0 and self.subtasks[k - 1] in cfg.home_after:
                 yield from self._home(OPEN, max_steps=cfg.home_steps, tol=cfg.home_tol)
             start = self.steps
-            for cmd in scripts[name]():
+            self._current = scripts[name]()
+            for cmd in self._current:
                 yield cmd
                 if self.steps - start > self.max_steps_per_subtask:
                     break  # give up on this one, go on with the next
@@ -616,7 +690,7 @@ class KitchenExpert:
         yield from self._hold(OPEN, 2)
         rot_now = self.ee_rot()
         yield from self._move(self.ee_pos() - 0.1 * rot_now[:, 2], rot_now, OPEN, tol=0.03, rot_tol=0.3, max_steps=25)
-        if exit_drop > 0:  # below the open door's lower edge before going anywhere else
+        if exit_drop > 0:  # clear of the open door before going anywhere else
             yield from self._move(
                 self.ee_pos() - np.array([0.0, 0.0, exit_drop]), None, OPEN, tol=0.04, rot_tol=0.4, max_steps=25
             )
@@ -654,7 +728,11 @@ class KitchenExpert:
                 yaw_follow=self.config.hinge_yaw_follow,
                 lead=self.config.door_lead,
                 pull_speed=self.config.door_pull_speed,
-                exit_drop=self.config.hinge_exit_drop,
+                exit_drop=(
+                    self.config.hinge_exit_deep
+                    if self._next_subtask in self.config.hinge_deep_before
+                    else self.config.hinge_exit_drop
+                ),
             )
         )
 
@@ -713,4 +791,13 @@ def run_expert_episode(
     return {"solved": sorted(first, key=first.get), "steps": steps, "first_complete": first}
 
 
-__all__ = ["ExpertConfig", "KitchenExpert", "rot_x", "rot_y", "rot_z", "rotation_error", "run_expert_episode"]
+__all__ = [
+    "APPROACH_POSTURES",
+    "ExpertConfig",
+    "KitchenExpert",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "rotation_error",
+    "run_expert_episode",
+]
