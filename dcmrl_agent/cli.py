@@ -9,6 +9,10 @@ Subcommands::
     dcmrl meta-train --env ID --skills DIR --preset P --seed S --out DIR [--resume] [switches]
     dcmrl baseline simpl --env ID --skills DIR --preset P --seed S --out DIR [--resume]
     dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR [--resume]
+    dcmrl baseline pearl --env ID --preset P --seed S --out DIR [--resume] [--print-config] [--env-kwargs JSON]
+    dcmrl baseline mtrl --env TRAIN_ID --skills DIR --preset P --seed S --out DIR [--resume] [--print-config]
+    dcmrl adapt --meta PEARL_RUN ... [--no-fine-tune | --from-scratch]   (PEARL / PEARL-ft / SAC from scratch)
+    dcmrl adapt --meta MTRL_RUN --env ID --task K --episodes N ...       (MTRL: SPiRL from the distilled policy)
 
 Every subcommand writes ``config.json`` under ``--out`` and refuses to touch an existing run
 unless ``--resume`` is given.
@@ -70,6 +74,9 @@ def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
     a.add_argument("--condition-episodes", type=int, default=None, help="conditioning episodes (default: the preset's, 20)")
     a.add_argument("--episodes", type=int, default=None, help="fine-tuning episodes after conditioning (default: the preset's)")
     a.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
+    from dcmrl_agent.baselines.pearl_cli import add_adapt_options
+
+    add_adapt_options(a)
     _add_common(a)
     a.set_defaults(preset=None)
     for action in a._actions:
@@ -102,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
         _add_common(q)
     _add_meta_subcommands(sub, bsub)
+    from dcmrl_agent.baselines.pearl_cli import add_baseline_parsers
+
+    add_baseline_parsers(bsub, _add_common)
 
     e = sub.add_parser("evaluate", help="evaluate pre-trained skills")
     esub = e.add_subparsers(dest="evaluate", required=True)
@@ -214,6 +224,11 @@ def _adapt(args: argparse.Namespace) -> int:
     from dcmrl_agent.common.checkpoint import load_config_json
     from dcmrl_agent.common.envs import domain_of_env
 
+    from dcmrl_agent.baselines.pearl_cli import adapt_other
+
+    status = adapt_other(args)  # PEARL and MTRL runs have their own meta-test
+    if status is not None:
+        return status
     preset = args.preset or load_config_json(args.meta).get("preset") or "quick"
     config = adapt_config_from(preset, domain_of_env(args.env), args.condition_episodes, args.episodes)
     result = adapt(
@@ -288,6 +303,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return _baseline_spirl(args)
         if args.command == "baseline" and args.baseline == "sac":
             return _baseline_sac(args)
+        if args.command == "baseline" and args.baseline in ("pearl", "mtrl"):
+            from dcmrl_agent.baselines.pearl_cli import run_baseline
+
+            return run_baseline(args)
         if args.command == "evaluate" and args.evaluate == "skills":
             return _evaluate_skills(args)
     except (FileExistsError, CheckpointError, ConfigError, DatasetError, FileNotFoundError, ValueError) as err:

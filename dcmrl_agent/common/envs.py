@@ -68,11 +68,11 @@ def domain_of_env(env_id: str) -> str:
     raise ConfigError(f"env id {env_id!r} is neither a maze nor a kitchen id (e.g. DCMRLMaze-train10-v0, DCMRLKitchen-train-v0)")
 
 
-def make_env(env_id: str, max_episode_steps: int = 0) -> gym.Env:
-    """``gym.make(env_id)`` (dcmrl ids registered), with a clear error for an unknown id."""
+def make_env(env_id: str, max_episode_steps: int = 0, env_kwargs: Optional[dict[str, Any]] = None) -> gym.Env:
+    """``gym.make(env_id, **env_kwargs)`` (dcmrl ids registered), with a clear error for an unknown id."""
     import dcmrl_envs  # noqa: F401  (registers the ids)
 
-    kwargs = {"max_episode_steps": max_episode_steps} if max_episode_steps else {}
+    kwargs = {**(env_kwargs or {}), **({"max_episode_steps": max_episode_steps} if max_episode_steps else {})}
     try:
         return gym.make(env_id, **kwargs)
     except gym.error.Error as err:
