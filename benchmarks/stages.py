@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
-from benchmarks.suite import META_METHODS, Suite
+from benchmarks.suite import CONDITIONED_METHODS, META_METHODS, PEARL_METHODS, SKILL_METHODS, Suite
 
 DATASET_IDS = {"maze": "dcmrl/maze-planner-v0", "kitchen": "dcmrl/kitchen-scripted-v0"}
 DONE = "DONE.json"
@@ -64,6 +64,10 @@ def preset_settings(kind: str, method: str, preset: str, domain: str) -> dict[st
 
     if kind == "skills":
         return to_dict(skill_preset(preset, domain))
+    if method in PEARL_METHODS or method == "mtrl":
+        from benchmarks.stages_pearl import pearl_mtrl_settings
+
+        return pearl_mtrl_settings(kind, method, preset, domain)
     if kind == "meta":
         from dcmrl_agent.meta.config import meta_preset
 
@@ -82,12 +86,15 @@ def plan(suite: Suite) -> list[Stage]:
     def add(kind: str, name: str, config: dict[str, Any], deps: tuple[Stage, ...] = ()) -> Stage:
         full = {"kind": kind, **config, "inputs": [d.key for d in deps]}
         key = _key(full)
+        for known in stages:  # PEARL's three methods share one meta-training
+            if known.key == key:
+                return known
         stage = Stage(kind=kind, key=key, dir=f"{kind}/{name}-{key}", config=full, deps=tuple(d.key for d in deps))
         stages.append(stage)
         return stage
 
     bases = {m.method for m in suite.methods}
-    needs_skills = bool(bases & {"spirl", *META_METHODS})
+    needs_skills = bool(bases & set(SKILL_METHODS))
     dataset = skills = None
     if needs_skills:
         dataset = add("dataset", suite.domain, {"domain": suite.domain, "options": suite.dataset})
@@ -101,13 +108,16 @@ def plan(suite: Suite) -> list[Stage]:
     for method in suite.methods:
         if method.method not in META_METHODS:
             continue
+        trainer = "pearl" if method.method in PEARL_METHODS else method.method
+        name = "pearl" if method.method in PEARL_METHODS and not method.args else method.name
+        extra = {"env_kwargs": suite.env_kwargs} if suite.env_kwargs else {}
         for seed in suite.meta_seeds():
             metas[method.name, seed] = add(
-                "meta", f"{method.name}-seed{seed}",
-                {"method": method.method, "args": list(method.args), "env": suite.meta_env(method),
+                "meta", f"{name}-seed{seed}",
+                {"method": trainer, "args": list(method.args), "env": suite.meta_env(method),
                  "preset": suite.preset, "seed": seed,
-                 "settings": preset_settings("meta", method.method, suite.preset, suite.domain)},
-                (skills,),  # type: ignore[arg-type]
+                 "settings": preset_settings("meta", trainer, suite.preset, suite.domain), **extra},
+                (skills,) if trainer in SKILL_METHODS else (),  # type: ignore[arg-type]
             )
     for method in suite.methods:
         for target in suite.targets:
@@ -120,7 +130,10 @@ def plan(suite: Suite) -> list[Stage]:
                         "settings": preset_settings("trial", method.method, suite.preset, suite.domain),
                     }
                     if method.method in META_METHODS:
-                        config["condition_episodes"] = suite.condition_episodes
+                        if method.method in CONDITIONED_METHODS:
+                            config["condition_episodes"] = suite.condition_episodes
+                        if method.method in PEARL_METHODS and suite.env_kwargs:
+                            config["env_kwargs"] = suite.env_kwargs
                         deps: tuple[Stage, ...] = (metas[method.name, suite.meta_seed_of(seed)],)
                     elif method.method == "spirl":
                         deps = (skills,)  # type: ignore[assignment]
@@ -178,6 +191,14 @@ def run_stage(config: dict[str, Any], stage_dir: str, input_dirs: dict[str, str]
             _call(envs_main, argv, f"dcmrl-datasets {domain}")
         elif kind == "skills":
             _call(agent_main, ["pretrain-skills", "--dataset", DATASET_IDS[config["domain"]], "--preset", config["preset"], *common], "pretrain-skills")
+        elif kind == "meta" and config["method"] in ("pearl", "mtrl"):
+            from benchmarks.stages_pearl import meta_argv
+
+            _call(agent_main, meta_argv(config, input_dirs, common), f"{config['method']} meta-training")
+        elif kind == "trial" and config["method"] in (*PEARL_METHODS, "mtrl"):
+            from benchmarks.stages_pearl import trial_argv
+
+            _call(agent_main, trial_argv(config, input_dirs, common), f"{config['method']} trial")
         elif kind == "meta":
             skills = str(Path(input_dirs["skills"]) / RUN)
             argv = ["meta-train", "--env", config["env"], "--skills", skills, "--preset", config["preset"], *common]

@@ -15,7 +15,8 @@ A suite (every field checked, errors name the field)::
     condition_episodes: 20            # DCMRL / SiMPL: episodes that condition the meta-trained policy
     meta_seed: 0                      # optional: every trial adapts the meta-training of this seed
                                       # (default: trial seed s adapts the meta-training of seed s)
-    methods:                          # sac | spirl | simpl | dcmrl, or a variant:
+    env_kwargs: {reward_type: dense}  # optional gym.make kwargs of every env (PEARL methods only)
+    methods:                          # sac | spirl | simpl | dcmrl | pearl | pearl-ft | pearl-sac | mtrl, or a variant:
       - sac
       - dcmrl
       - {name: dcmrl-no-gqvae, method: dcmrl, args: [--no-gqvae]}
@@ -30,8 +31,12 @@ from pathlib import Path
 from typing import Any, Optional, Union
 
 SUITES_DIR = Path(__file__).parent / "suites"
-BASE_METHODS = ("sac", "spirl", "simpl", "dcmrl")
-META_METHODS = ("simpl", "dcmrl")  # methods with a meta-training stage
+BASE_METHODS = ("sac", "spirl", "simpl", "dcmrl", "pearl", "pearl-ft", "pearl-sac", "mtrl")
+META_METHODS = ("simpl", "dcmrl", "pearl", "pearl-ft", "pearl-sac", "mtrl")  # methods with a meta-training stage
+#: PEARL (no fine-tuning), PEARL-ft and SAC from scratch with PEARL's learner share one PEARL meta-training
+PEARL_METHODS = ("pearl", "pearl-ft", "pearl-sac")
+SKILL_METHODS = ("spirl", "simpl", "dcmrl", "mtrl")  # methods that need the pre-trained skills
+CONDITIONED_METHODS = ("simpl", "dcmrl", "pearl", "pearl-ft")  # trials that start with conditioning episodes
 PRESETS = ("smoke", "quick", "paper")
 DOMAINS = ("maze", "kitchen")
 
@@ -72,6 +77,7 @@ class Suite:
     meta_seed: Optional[int] = None
     description: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
 
     def meta_env(self, method: Method) -> str:
         return method.meta_train_env or self.meta_train_env
@@ -196,6 +202,11 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         description = data.get("description", "")
         if not isinstance(description, str):
             raise SuiteError("field 'description' must be a string")
+        env_kwargs = data.get("env_kwargs", {})
+        if not isinstance(env_kwargs, dict):
+            raise SuiteError(f"field 'env_kwargs' must be a mapping, got {env_kwargs!r}")
+        if env_kwargs and any(m.method not in PEARL_METHODS for m in methods):
+            raise SuiteError(f"field 'env_kwargs' applies to {', '.join(PEARL_METHODS)} only; the suite also runs other methods")
     except SuiteError as err:
         raise SuiteError(f"{source}: {err}") from None
     return Suite(
@@ -212,6 +223,7 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         skills_seed=skills_seed,
         meta_seed=meta_seed,
         description=description,
+        env_kwargs=dict(env_kwargs),
     )
 
 

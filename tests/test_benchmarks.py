@@ -108,6 +108,11 @@ def test_stages_are_shared_and_keyed_by_config():
     one_meta = plan(parse_suite({**SMALL, "methods": ["dcmrl"], "seeds": [0, 1], "meta_seed": 0}))
     assert [s.kind for s in one_meta].count("meta") == 1  # both trial seeds adapt the one meta-training
     assert {s.deps for s in one_meta if s.kind == "trial"} == {(one_meta[2].key,)}
+    pearl = plan(parse_suite({**SMALL, "methods": ["pearl", "pearl-ft", "pearl-sac"], "env_kwargs": {"reward_type": "dense"}}))
+    assert [s.kind for s in pearl].count("meta") == 1 and "skills" not in [s.kind for s in pearl]  # shared, no skills
+    assert all(s.config["env_kwargs"] == {"reward_type": "dense"} for s in pearl)
+    with pytest.raises(SuiteError, match="env_kwargs"):
+        parse_suite({**SMALL, "env_kwargs": {"reward_type": "dense"}})  # sac and spirl take no env kwargs
     sac_only = plan(parse_suite({**SMALL, "methods": ["sac"]}))
     assert [s.kind for s in sac_only] == ["trial", "trial"]  # SAC needs no dataset or skills
 
@@ -152,9 +157,13 @@ def test_maze_smoke_suite_end_to_end(tmp_path):
     out = tmp_path / "smoke"
     assert runner.main(["maze-smoke", "--out", str(out), "--no-progress", "--report"]) == 0
     runs = load_runs(out)
-    assert {r["method"] for r in runs} == {"sac", "spirl", "simpl", "dcmrl"}
+    assert {r["method"] for r in runs} == {"sac", "spirl", "simpl", "dcmrl", "pearl", "pearl-ft", "mtrl"}
     assert all(len(r["episode"]) == 3 for r in runs)  # the same budget, conditioning episodes included
-    assert [r["conditioning"].tolist() for r in runs if r["method"] == "dcmrl"] == [[1, 0, 0]]
+    for method in ("dcmrl", "pearl", "pearl-ft"):
+        assert [r["conditioning"].tolist() for r in runs if r["method"] == method] == [[1, 0, 0]]
+    assert len([p for p in (out / "meta").iterdir() if p.name.startswith("pearl-")]) == 1  # pearl and pearl-ft share it
+    tidy = (out / "results_tidy.csv").read_text()
+    assert all(f"\n{m}," in tidy for m in ("pearl", "pearl-ft", "mtrl"))
     assert "| DCMRLMaze-target-v0 | dcmrl |" in (out / "results.md").read_text()
     assert (out / "trajectories.png").stat().st_size > 1000  # the adaptation runs saved their paths
     assert (out / "meta_training.png").stat().st_size > 1000

@@ -9,4 +9,4 @@ tasks: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
 seeds: [0, 1, 2, 3, 4]
 episodes: 200
 condition_episodes: 20
-methods: [sac, spirl, simpl, dcmrl]
+methods: [sac, spirl, simpl, dcmrl, pearl, pearl-ft, mtrl]

@@ -9,4 +9,4 @@ tasks: [0, 1, 2]
 seeds: [0]
 episodes: 20
 condition_episodes: 5
-methods: [sac, spirl, simpl, dcmrl]
+methods: [sac, spirl, simpl, dcmrl, pearl, pearl-ft, mtrl]

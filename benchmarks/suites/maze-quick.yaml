@@ -10,4 +10,4 @@ seeds: [0, 1]
 meta_seed: 0
 episodes: 50
 condition_episodes: 20
-methods: [dcmrl, simpl, spirl, sac]
+methods: [dcmrl, simpl, spirl, sac, pearl, pearl-ft, mtrl]

@@ -9,4 +9,4 @@ tasks: [0]
 seeds: [0]
 episodes: 3
 condition_episodes: 1
-methods: [sac, spirl, simpl, dcmrl]
+methods: [sac, spirl, simpl, dcmrl, pearl, pearl-ft, mtrl]

@@ -99,8 +99,8 @@ class PearlConfig:
     lr: float = 3e-4
     gamma: float = 0.99
     tau: float = 0.005
-    #: rewards are multiplied by this in the critic target (oyster 5 with alpha fixed at 1; 1 here, alpha is learnt)
-    reward_scale: float = 1.0
+    #: rewards are multiplied by this in the critic target (oyster's 5; oyster keeps alpha at 1, here it starts there and is learnt)
+    reward_scale: float = 5.0
     #: weight of KL(q(c | X) || N(0, I)), summed over the update's tasks (oyster kl_lambda 0.1; 1.0 for sparse tasks)
     kl_weight: float = 0.1
     #: learn the temperature alpha toward ``target_entropy_per_dim * action_dim`` (SAC v2)

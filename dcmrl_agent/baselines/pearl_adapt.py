@@ -102,7 +102,7 @@ def _paper(domain: str) -> PearlAdaptConfig:
 
 def _quick(domain: str) -> PearlAdaptConfig:
     return dataclasses.replace(
-        _paper(domain), episodes=30 if domain == "maze" else 15, batch_size=128, buffer_size=100_000, updates_per_step=0.25, learning_starts=128
+        _paper(domain), episodes=30 if domain == "maze" else 15, batch_size=128, buffer_size=100_000, learning_starts=128
     )
 
 
