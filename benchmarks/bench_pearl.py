@@ -61,7 +61,13 @@ def _kl_sac() -> tuple[Callable[[], None], int]:
     agent = KLSAC(4, 10, SACConfig(hidden_sizes=(256, 256, 256), batch_size=256, buffer_size=10_000), seed=0)
     buf = agent.make_buffer(10_000)
     rng = np.random.default_rng(0)
-    buf.add_batch(rng.normal(size=(10_000, 4)), rng.normal(size=(10_000, 10)), rng.normal(size=10_000), rng.normal(size=(10_000, 4)), np.zeros(10_000))
+    buf.add_batch(
+        rng.normal(size=(10_000, 4)),
+        rng.normal(size=(10_000, 10)),
+        rng.normal(size=10_000),
+        rng.normal(size=(10_000, 4)),
+        np.zeros(10_000),
+    )
 
     def step() -> None:
         agent.update(buf.sample(256, agent.generator))
@@ -91,7 +97,9 @@ def main(argv: list[str] | None = None) -> int:
             wall[name].append(args.steps / (time.perf_counter() - t0))
             cpu[name].append(args.steps / max(time.process_time() - c0, 1e-9))
     results = {}
-    print(f"{'learner':<18} {'updates/s':>10} {'updates/CPU-s':>14} {'transitions/update':>19} {'transitions/s':>14}   ({args.threads} thread(s), median of {args.rounds} rounds)")
+    print(
+        f"{'learner':<18} {'updates/s':>10} {'updates/CPU-s':>14} {'transitions/update':>19} {'transitions/s':>14}   ({args.threads} thread(s), median of {args.rounds} rounds)"
+    )
     for name, (_, n) in learners.items():
         w, c = statistics.median(wall[name]), statistics.median(cpu[name])
         results[name] = {"updates_per_s": w, "updates_per_cpu_s": c, "transitions_per_update": n}
@@ -99,7 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         os.makedirs(args.out, exist_ok=True)
         with open(os.path.join(args.out, "results.json"), "w") as f:
-            json.dump({"threads": args.threads, "steps": args.steps, "rounds": args.rounds, "results": results}, f, indent=2)
+            json.dump(
+                {"threads": args.threads, "steps": args.steps, "rounds": args.rounds, "results": results}, f, indent=2
+            )
     return 0
 
 

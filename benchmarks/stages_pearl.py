@@ -16,7 +16,11 @@ def pearl_mtrl_settings(kind: str, method: str, preset: str, domain: str) -> dic
     if method == "mtrl":
         from dcmrl_agent.baselines.mtrl import finetune_config_from, mtrl_preset
 
-        return to_dict(mtrl_preset(preset, domain)) if kind == "meta" else to_dict(finetune_config_from(preset, domain, mtrl_preset(preset, domain)))
+        return (
+            to_dict(mtrl_preset(preset, domain))
+            if kind == "meta"
+            else to_dict(finetune_config_from(preset, domain, mtrl_preset(preset, domain)))
+        )
     if kind == "meta":
         from dcmrl_agent.baselines.pearl import pearl_preset
 
@@ -41,7 +45,16 @@ def meta_argv(config: dict[str, Any], input_dirs: dict[str, str], common: list[s
 def trial_argv(config: dict[str, Any], input_dirs: dict[str, str], common: list[str]) -> list[str]:
     """``dcmrl adapt --meta RUN`` of a PEARL-family or MTRL trial, on the suite's episode budget (conditioning included)."""
     method, episodes = config["method"], int(config["episodes"])
-    argv = ["adapt", "--meta", str(Path(input_dirs["meta"]) / RUN), "--env", config["env"], "--task", str(config["task"]), *common]
+    argv = [
+        "adapt",
+        "--meta",
+        str(Path(input_dirs["meta"]) / RUN),
+        "--env",
+        config["env"],
+        "--task",
+        str(config["task"]),
+        *common,
+    ]
     if method in ("pearl", "pearl-ft"):
         condition = int(config["condition_episodes"])
         argv += ["--condition-episodes", str(condition), "--episodes", str(episodes - condition)]

@@ -221,10 +221,9 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
 def _adapt(args: argparse.Namespace) -> int:
 
     from dcmrl_agent.adapt import adapt, adapt_config_from
+    from dcmrl_agent.baselines.pearl_cli import adapt_other
     from dcmrl_agent.common.checkpoint import load_config_json
     from dcmrl_agent.common.envs import domain_of_env
-
-    from dcmrl_agent.baselines.pearl_cli import adapt_other
 
     status = adapt_other(args)  # PEARL and MTRL runs have their own meta-test
     if status is not None:

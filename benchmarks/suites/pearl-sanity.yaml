@@ -2,7 +2,7 @@ name: pearl-sanity
 description: >-
   Proof that our PEARL is PEARL, on a task family where PEARL is known to work - an open 7x7 maze,
   dense reward exp(-distance), goals 1-3 cells from the start (the train10 and target goals carried
-  onto the open layout, disjoint), success within 0.5, 200-step episodes. PEARL meta-trains on the
+  onto the open layout, disjoint), success within 1.0 (the paper's radius), 200-step episodes. PEARL meta-trains on the
   10 training goals (primitive actions, no skills), then on each of the 10 held-out goals it runs 20
   conditioning episodes in prior mode and acts with the inferred context, no gradient step. Beside it
   SAC without meta-training (PEARL's own SAC learner from random weights, one update per env step)
@@ -29,12 +29,12 @@ env_kwargs:
     #OOOOOOO#
     #########
   reward_type: dense
-  success_radius: 0.5
+  success_radius: 1.0
   max_episode_steps: 200
 methods:
   - name: pearl
     method: pearl
-    args: [--epochs, "150", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64]
+    args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64]
   - name: sac-scratch
     method: pearl-sac
-    args: [--epochs, "150", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64]
+    args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64]

@@ -114,7 +114,11 @@ def _from_spirl(config: MTRLConfig, spirl: BaselineConfig) -> MTRLConfig:
 
 
 def _mtrl_paper(domain: str) -> MTRLConfig:
-    base = MTRLConfig() if domain == "maze" else MTRLConfig(domain="kitchen", target_kl=4.0, buffer_size=3_000, batch_per_task=256, epochs=300)
+    base = (
+        MTRLConfig()
+        if domain == "maze"
+        else MTRLConfig(domain="kitchen", target_kl=4.0, buffer_size=3_000, batch_per_task=256, epochs=300)
+    )
     return _from_spirl(base, baseline_preset("paper", domain))
 
 
@@ -163,13 +167,19 @@ def mtrl_config_from(preset: str, domain: str, epochs: Optional[int] = None) -> 
 class MTRLAgent(nn.Module):
     """``K`` task policies and ``K`` twin Q-functions (ensembles), the shared policy, the KL coefficient."""
 
-    def __init__(self, config: MTRLConfig, n_tasks: int, obs_dim: int, latent_dim: int, generator: torch.Generator) -> None:
+    def __init__(
+        self, config: MTRLConfig, n_tasks: int, obs_dim: int, latent_dim: int, generator: torch.Generator
+    ) -> None:
         super().__init__()
         c = config
         self.config, self.n_tasks, self.obs_dim, self.latent_dim = c, n_tasks, obs_dim, latent_dim
-        self.shared = init_params_(GaussianMLP(obs_dim, latent_dim, c.hidden_sizes, c.log_std_min, c.log_std_max), generator)
+        self.shared = init_params_(
+            GaussianMLP(obs_dim, latent_dim, c.hidden_sizes, c.log_std_min, c.log_std_max), generator
+        )
         self.tasks = init_params_(EnsembleMLP(n_tasks, obs_dim, c.hidden_sizes, 2 * latent_dim), generator)
-        self.critic = init_params_(EnsembleMLP(c.n_critics * n_tasks, obs_dim + latent_dim, c.hidden_sizes, 1), generator)
+        self.critic = init_params_(
+            EnsembleMLP(c.n_critics * n_tasks, obs_dim + latent_dim, c.hidden_sizes, 1), generator
+        )
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_kl_coef = nn.Parameter(torch.tensor(math.log(c.init_kl_coef)))
 
@@ -188,7 +198,9 @@ class MTRLAgent(nn.Module):
     def load_agent_state(self, state: dict[str, torch.Tensor]) -> None:
         missing, unexpected = self.load_state_dict(state, strict=False)
         if missing or unexpected:
-            raise CheckpointError(f"the checkpoint does not match this MTRL model: {(list(missing) + list(unexpected))[:6]}")
+            raise CheckpointError(
+                f"the checkpoint does not match this MTRL model: {(list(missing) + list(unexpected))[:6]}"
+            )
 
 
 def mtrl_losses(
@@ -223,7 +235,9 @@ def mtrl_losses(
     }  # fmt: skip
 
 
-def fit_to_prior(agent: MTRLAgent, prior: nn.Module, states: torch.Tensor, steps: int, batch: int, generator: torch.Generator) -> float:
+def fit_to_prior(
+    agent: MTRLAgent, prior: nn.Module, states: torch.Tensor, steps: int, batch: int, generator: torch.Generator
+) -> float:
     """Fit the shared and every task policy to the skill prior on ``states`` (``KL(p || pi)``); returns the last loss."""
     params = list(agent.shared.parameters()) + list(agent.tasks.parameters())
     opt = torch.optim.Adam(params, lr=1e-3)
@@ -234,7 +248,10 @@ def fit_to_prior(agent: MTRLAgent, prior: nn.Module, states: torch.Tensor, steps
             pm, pls = prior(s)
         tm, tls = agent.task_dists(s)
         sm, sls = agent.shared(s)
-        loss = kl_diag_gaussians(pm, pls, sm, sls).mean() + kl_diag_gaussians(pm.expand_as(tm), pls.expand_as(tls), tm, tls).mean()
+        loss = (
+            kl_diag_gaussians(pm, pls, sm, sls).mean()
+            + kl_diag_gaussians(pm.expand_as(tm), pls.expand_as(tls), tm, tls).mean()
+        )
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -281,7 +298,9 @@ def train_mtrl(
     out_dir, skills_dir = os.fspath(out_dir), os.fspath(skills_dir)
     dev = resolve_device(device)
     if config.domain != domain_of_env(env_id):
-        raise ConfigError(f"the config is for the {config.domain} domain, but {env_id!r} is a {domain_of_env(env_id)} env")
+        raise ConfigError(
+            f"the config is for the {config.domain} domain, but {env_id!r} is a {domain_of_env(env_id)} env"
+        )
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     has_run = refuse_existing_run(out_dir, resume)
     skills, skill_cfg = load_skill_model(skills_dir, dev)
@@ -310,7 +329,9 @@ def train_mtrl(
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.lr, **fast_adam_kwargs(dev))
     state = None
     if has_run and os.path.exists(ckpt_path):
-        state = load_checkpoint(ckpt_path, ["agent", "optimizer", "buffers", "epoch", "numpy_rng", "torch_rng"], map_location=dev)
+        state = load_checkpoint(
+            ckpt_path, ["agent", "optimizer", "buffers", "epoch", "numpy_rng", "torch_rng"], map_location=dev
+        )
         agent.load_agent_state(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
         for b, s in zip(buffers, state["buffers"]):
@@ -320,7 +341,9 @@ def train_mtrl(
         epoch, env_steps, episodes, updates = (int(state[k]) for k in ("epoch", "env_steps", "episodes", "updates"))
         elapsed = float(state["elapsed"])
         last_eval = {k: float(v) for k, v in state["last_eval"].items()}
-    progress = CSVLog(os.path.join(out_dir, "progress.csv"), progress_fields(), truncate_after=epoch if epoch else -1, key="epoch")
+    progress = CSVLog(
+        os.path.join(out_dir, "progress.csv"), progress_fields(), truncate_after=epoch if epoch else -1, key="epoch"
+    )
 
     def checkpoint() -> None:
         save_checkpoint(ckpt_path, {
@@ -374,17 +397,24 @@ def train_mtrl(
         while epoch < stop_at:
             results = collect("task", config.episodes_per_epoch, store=True)
             new = sum(ep.high_level_steps for ep in results)
-            n_updates = config.updates_per_epoch or max(1, math.ceil(config.reuse_rate * new / (n_tasks * config.batch_per_task)))
+            n_updates = config.updates_per_epoch or max(
+                1, math.ceil(config.reuse_rate * new / (n_tasks * config.batch_per_task))
+            )
             sums: dict[str, torch.Tensor] = {}
             for _ in range(n_updates):
                 bs = [b.sample(config.batch_per_task, gen) for b in buffers]
-                obs, z, r, nxt, term = (torch.stack([getattr(b, f) for b in bs]) for f in ("obs", "actions", "rewards", "next_obs", "terminated"))
+                obs, z, r, nxt, term = (
+                    torch.stack([getattr(b, f) for b in bs])
+                    for f in ("obs", "actions", "rewards", "next_obs", "terminated")
+                )
                 stats = mtrl_losses(agent, obs, z, r, nxt, term, gen)
                 optimizer.zero_grad(set_to_none=True)
                 stats.pop("total").backward()
                 optimizer.step()
                 with torch.no_grad():
-                    torch._foreach_lerp_(list(agent.critic_target.parameters()), list(agent.critic.parameters()), config.tau)
+                    torch._foreach_lerp_(
+                        list(agent.critic_target.parameters()), list(agent.critic.parameters()), config.tau
+                    )
                 updates += 1
                 for key, value in stats.items():
                     sums[key] = sums.get(key, 0.0) + value.detach()
@@ -392,7 +422,10 @@ def train_mtrl(
             if config.eval_every and (epoch % config.eval_every == 0 or epoch == stop_at):
                 with torch.no_grad():
                     ev = collect("shared", 1, store=False)
-                last_eval = {"shared_return": float(np.mean([e.ret for e in ev])), "shared_success": float(np.mean([e.success for e in ev]))}
+                last_eval = {
+                    "shared_return": float(np.mean([e.ret for e in ev])),
+                    "shared_success": float(np.mean([e.success for e in ev])),
+                }
             with torch.no_grad():
                 s = obs.reshape(-1, obs_dim)
                 shared_prior_kl = float(kl_diag_gaussians(*agent.shared(s), *skills.prior(s)).mean())
@@ -423,7 +456,10 @@ def finetune_config_from(preset: str, domain: str, mtrl_config: Optional[MTRLCon
     if mtrl_config is None:
         return config
     sac = dataclasses.replace(
-        config.sac, hidden_sizes=mtrl_config.hidden_sizes, log_std_min=mtrl_config.log_std_min, log_std_max=mtrl_config.log_std_max
+        config.sac,
+        hidden_sizes=mtrl_config.hidden_sizes,
+        log_std_min=mtrl_config.log_std_min,
+        log_std_max=mtrl_config.log_std_max,
     )
     return dataclasses.replace(config, sac=sac, latent_bound=mtrl_config.latent_bound)
 
@@ -469,7 +505,9 @@ def finetune_mtrl(
 
     shared, mtrl_cfg, meta_record = load_shared_policy(meta_dir)
     if mtrl_cfg.domain != domain_of_env(env_id):
-        raise ConfigError(f"{meta_dir!r} was trained on the {mtrl_cfg.domain} domain, but {env_id!r} is a {domain_of_env(env_id)} env")
+        raise ConfigError(
+            f"{meta_dir!r} was trained on the {mtrl_cfg.domain} domain, but {env_id!r} is a {domain_of_env(env_id)} env"
+        )
     config = finetune_config_from(preset, domain_of_env(env_id), mtrl_cfg)
     episodes = episodes if episodes is not None else config.episodes
     dev = resolve_device(device)
@@ -481,8 +519,18 @@ def finetune_mtrl(
         "episodes": episodes, "seed": seed, "config": to_dict(config),
     }  # fmt: skip
     start_run(out_dir, record, has_run)
-    state = load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=dev) if has_run and os.path.exists(ckpt_path) else None
-    env = SkillEnv(make_task_env(env_id, task, config.max_episode_steps), TorchSkillPolicy(model, dev), skill_cfg.latent_dim, skill_cfg.horizon, config.latent_bound)
+    state = (
+        load_checkpoint(ckpt_path, LEARN_STATE_KEYS, map_location=dev)
+        if has_run and os.path.exists(ckpt_path)
+        else None
+    )
+    env = SkillEnv(
+        make_task_env(env_id, task, config.max_episode_steps),
+        TorchSkillPolicy(model, dev),
+        skill_cfg.latent_dim,
+        skill_cfg.horizon,
+        config.latent_bound,
+    )
 
     class _FromShared(KLSAC):
         """SPiRL's learner whose warm-up actions come from its actor (the distilled policy), not from the skill prior."""
@@ -506,10 +554,17 @@ def finetune_mtrl(
     )  # fmt: skip
     env.close()
     rows = read_csv(csv_path)
-    return BaselineResult(len(rows), int(rows[-1]["env_steps"]) if rows else 0, sum(r["success"] in ("1", "True", "true") for r in rows), csv_path)
+    return BaselineResult(
+        len(rows),
+        int(rows[-1]["env_steps"]) if rows else 0,
+        sum(r["success"] in ("1", "True", "true") for r in rows),
+        csv_path,
+    )
 
 
-def evaluate_shared(run_dir: str, episodes_per_task: int = 1, seed: int = 0, deterministic: bool = False) -> dict[str, Any]:
+def evaluate_shared(
+    run_dir: str, episodes_per_task: int = 1, seed: int = 0, deterministic: bool = False
+) -> dict[str, Any]:
     """Success of the shared policy of an MTRL run on each of its training tasks (``episodes_per_task`` each)."""
     from dcmrl_agent.skills.model import load_skill_model
 

@@ -225,7 +225,9 @@ def transition_features(obs: Any, actions: Any, rewards: Any, next_obs: Any) -> 
     """The encoder's input per transition: ``[s, a, r, s']``, ``(n, 2 obs + act + 1)`` float32."""
     parts = [torch.as_tensor(np.asarray(x, dtype=np.float32)) for x in (obs, actions, rewards, next_obs)]
     n = parts[0].shape[0]
-    return torch.cat([parts[0].reshape(n, -1), parts[1].reshape(n, -1), parts[2].reshape(n, 1), parts[3].reshape(n, -1)], 1)
+    return torch.cat(
+        [parts[0].reshape(n, -1), parts[1].reshape(n, -1), parts[2].reshape(n, 1), parts[3].reshape(n, -1)], 1
+    )
 
 
 class PearlEncoder(nn.Module):
@@ -262,8 +264,12 @@ class PearlAgent(nn.Module):
         self.config, self.obs_dim, self.action_dim = c, obs_dim, action_dim
         self.feature_dim = 2 * obs_dim + action_dim + 1
         self.encoder = init_params_(PearlEncoder(self.feature_dim, c.latent_dim, c.encoder_hidden), generator)
-        self.actor = init_params_(GaussianMLP(obs_dim + c.latent_dim, action_dim, c.hidden_sizes, c.log_std_min, c.log_std_max), generator)
-        self.critic = init_params_(EnsembleMLP(c.n_critics, obs_dim + action_dim + c.latent_dim, c.hidden_sizes, 1), generator)
+        self.actor = init_params_(
+            GaussianMLP(obs_dim + c.latent_dim, action_dim, c.hidden_sizes, c.log_std_min, c.log_std_max), generator
+        )
+        self.critic = init_params_(
+            EnsembleMLP(c.n_critics, obs_dim + action_dim + c.latent_dim, c.hidden_sizes, 1), generator
+        )
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(math.log(c.init_temperature)), requires_grad=c.learn_temperature)
 
@@ -278,7 +284,9 @@ class PearlAgent(nn.Module):
         """The pre-tanh Gaussian ``(mean, log_std)`` of ``pi(. | s, c)``."""
         return self.actor(torch.cat([obs, context], -1))
 
-    def sample_action(self, obs: torch.Tensor, context: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    def sample_action(
+        self, obs: torch.Tensor, context: torch.Tensor, generator: torch.Generator
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action ``tanh(u)`` and its log-probability."""
         mean, log_std = self.policy_dist(obs, context)
         u = rsample(mean, log_std, generator)
@@ -287,7 +295,9 @@ class PearlAgent(nn.Module):
     def load_agent_state(self, state: Mapping[str, torch.Tensor]) -> None:
         missing, unexpected = self.load_state_dict(dict(state), strict=False)
         if missing or unexpected:
-            raise CheckpointError(f"the checkpoint does not match this PEARL model (sizes differ): {(list(missing) + list(unexpected))[:6]}")
+            raise CheckpointError(
+                f"the checkpoint does not match this PEARL model (sizes differ): {(list(missing) + list(unexpected))[:6]}"
+            )
 
 
 @dataclass
@@ -317,7 +327,9 @@ def sac_losses(
     alpha = agent.log_alpha.detach().exp()
     with torch.no_grad():
         next_a, next_logp = agent.sample_action(next_obs, ctx_d, generator)
-        next_q = agent.critic_target(torch.cat([next_obs, next_a, ctx_d], -1).reshape(T * B, -1)).amin(0).reshape(T, B, 1)
+        next_q = (
+            agent.critic_target(torch.cat([next_obs, next_a, ctx_d], -1).reshape(T * B, -1)).amin(0).reshape(T, B, 1)
+        )
         not_done = 1.0 if c.bootstrap_terminal else 1.0 - terminated
         target = c.reward_scale * rewards + c.gamma * not_done * (next_q - alpha * next_logp[..., None])
     q = agent.critic(torch.cat([obs, actions, ctx], -1).reshape(T * B, -1))
@@ -325,8 +337,16 @@ def sac_losses(
     a, logp = agent.sample_action(obs, ctx_d, generator)
     q_pi = agent.critic(torch.cat([obs, a, ctx_d], -1).reshape(T * B, -1), detach_params=True).amin(0).reshape(T, B)
     actor_loss = (alpha * logp - q_pi).mean()
-    alpha_loss = -(agent.log_alpha * (logp.detach() + agent.target_entropy)).mean() if c.learn_temperature else q.new_zeros(())
-    return {"critic": critic_loss, "actor": actor_loss, "alpha": alpha_loss, "entropy": -logp.detach().mean(), "q": q.detach().mean()}
+    alpha_loss = (
+        -(agent.log_alpha * (logp.detach() + agent.target_entropy)).mean() if c.learn_temperature else q.new_zeros(())
+    )
+    return {
+        "critic": critic_loss,
+        "actor": actor_loss,
+        "alpha": alpha_loss,
+        "entropy": -logp.detach().mean(),
+        "q": q.detach().mean(),
+    }
 
 
 def pearl_losses(agent: PearlAgent, batch: PearlBatch, generator: torch.Generator) -> dict[str, torch.Tensor]:
@@ -334,7 +354,9 @@ def pearl_losses(agent: PearlAgent, batch: PearlBatch, generator: torch.Generato
     mean, log_std = agent.encoder(batch.context)
     context = rsample(mean, log_std, generator)  # one sample per task
     kl = kl_to_standard_normal(mean, log_std).sum()  # summed over tasks, as oyster's compute_kl_div
-    out = sac_losses(agent, batch.obs, batch.actions, batch.rewards, batch.next_obs, batch.terminated, context, generator)
+    out = sac_losses(
+        agent, batch.obs, batch.actions, batch.rewards, batch.next_obs, batch.terminated, context, generator
+    )
     kl_loss = agent.config.kl_weight * kl
     out["total"] = out["critic"] + kl_loss + out["actor"] + out["alpha"]
     out["kl"] = kl.detach() / batch.context.shape[0]
@@ -373,7 +395,10 @@ class PearlBuffers:
         return flat[idx]
 
     def state_dict(self) -> dict[str, Any]:
-        return {"rl": [b.state_dict() for b in self.rl], "enc": [t.cpu() if t is not None else torch.zeros(0) for t in self.enc]}
+        return {
+            "rl": [b.state_dict() for b in self.rl],
+            "enc": [t.cpu() if t is not None else torch.zeros(0) for t in self.enc],
+        }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         for b, s in zip(self.rl, state["rl"]):
@@ -410,8 +435,23 @@ def progress_fields() -> list[str]:
     ]  # fmt: skip
 
 
-def run_record(config: PearlConfig, env_id: str, seed: int, task_ids: Sequence[int], preset: Optional[str], env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
-    record = {"stage": STAGE, "method": "pearl", "preset": preset, "env": env_id, "seed": seed, "task_ids": list(task_ids), "config": to_dict(config)}
+def run_record(
+    config: PearlConfig,
+    env_id: str,
+    seed: int,
+    task_ids: Sequence[int],
+    preset: Optional[str],
+    env_kwargs: Mapping[str, Any],
+) -> dict[str, Any]:
+    record = {
+        "stage": STAGE,
+        "method": "pearl",
+        "preset": preset,
+        "env": env_id,
+        "seed": seed,
+        "task_ids": list(task_ids),
+        "config": to_dict(config),
+    }
     if env_kwargs:
         record["env_kwargs"] = dict(env_kwargs)
     return record
@@ -452,7 +492,9 @@ def meta_train_pearl(
     env_kwargs = dict(env_kwargs or {})
     dev = resolve_device(device)
     if config.domain != domain_of_env(env_id):
-        raise ConfigError(f"the config is for the {config.domain} domain, but {env_id!r} is a {domain_of_env(env_id)} env")
+        raise ConfigError(
+            f"the config is for the {config.domain} domain, but {env_id!r} is a {domain_of_env(env_id)} env"
+        )
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     has_run = refuse_existing_run(out_dir, resume)
     probe = make_env(env_id, config.max_episode_steps, env_kwargs)
@@ -462,7 +504,11 @@ def meta_train_pearl(
     n_tasks = n_family if config.tasks <= 0 else min(config.tasks, n_family)
     task_ids = list(range(n_tasks))
     start_run(out_dir, run_record(config, env_id, seed, task_ids, preset, env_kwargs), has_run)
-    per_batch = max(n_tasks * config.initial_episodes, min(config.tasks_per_epoch, n_tasks) * max(config.prior_episodes, config.posterior_episodes), 1)
+    per_batch = max(
+        n_tasks * config.initial_episodes,
+        min(config.tasks_per_epoch, n_tasks) * max(config.prior_episodes, config.posterior_episodes),
+        1,
+    )
     envs = [make_env(env_id, config.max_episode_steps, env_kwargs) for _ in range(per_batch)]
 
     gen = torch.Generator().manual_seed(seed)
@@ -474,7 +520,9 @@ def meta_train_pearl(
     elapsed = 0.0
     state = None
     if has_run and os.path.exists(ckpt_path):
-        state = load_checkpoint(ckpt_path, ["agent", "optimizer", "buffers", "epoch", "numpy_rng", "torch_rng"], map_location=dev)
+        state = load_checkpoint(
+            ckpt_path, ["agent", "optimizer", "buffers", "epoch", "numpy_rng", "torch_rng"], map_location=dev
+        )
         agent.load_agent_state(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
         buffers.load_state_dict(state["buffers"])
@@ -482,7 +530,9 @@ def meta_train_pearl(
         set_torch_rng_state(gen, state["torch_rng"])
         epoch, env_steps, episodes, updates = (int(state[k]) for k in ("epoch", "env_steps", "episodes", "updates"))
         elapsed = float(state["elapsed"])
-    progress = CSVLog(os.path.join(out_dir, "progress.csv"), progress_fields(), truncate_after=epoch if epoch else -1, key="epoch")
+    progress = CSVLog(
+        os.path.join(out_dir, "progress.csv"), progress_fields(), truncate_after=epoch if epoch else -1, key="epoch"
+    )
 
     def checkpoint() -> None:
         save_checkpoint(ckpt_path, {
@@ -501,7 +551,9 @@ def meta_train_pearl(
                 sets = torch.stack([buffers.context(jobs[j][0], config.context_batch, gen) for j in post])
                 contexts[post] = rsample(*agent.encoder(sets), gen)
         seeds = rng.integers(0, 2**31 - 1, size=len(jobs)).tolist()
-        results = collect_primitive(envs[: len(jobs)], agent, contexts, seeds, [{"task_id": k} for k, _ in jobs], config.max_episode_steps, dev)
+        results = collect_primitive(
+            envs[: len(jobs)], agent, contexts, seeds, [{"task_id": k} for k, _ in jobs], config.max_episode_steps, dev
+        )
         for (k, m), ep in zip(jobs, results):
             buffers.add(k, ep, to_encoder=m == "prior")
             env_steps += ep.length
@@ -512,7 +564,13 @@ def meta_train_pearl(
         tasks = rng.integers(0, n_tasks, size=config.meta_batch)  # with replacement, as oyster
         ctx = torch.stack([buffers.context(int(k), config.context_batch, gen) for k in tasks])
         bs = [buffers.rl[int(k)].sample(config.batch_size, gen) for k in tasks]
-        return PearlBatch(ctx, *(torch.stack([getattr(b, f) for b in bs]) for f in ("obs", "actions", "rewards", "next_obs", "terminated")))
+        return PearlBatch(
+            ctx,
+            *(
+                torch.stack([getattr(b, f) for b in bs])
+                for f in ("obs", "actions", "rewards", "next_obs", "terminated")
+            ),
+        )
 
     from tqdm.auto import tqdm
 
@@ -541,13 +599,15 @@ def meta_train_pearl(
                 stats.pop("total").backward()
                 optimizer.step()
                 with torch.no_grad():
-                    torch._foreach_lerp_(list(agent.critic_target.parameters()), list(agent.critic.parameters()), config.tau)
+                    torch._foreach_lerp_(
+                        list(agent.critic_target.parameters()), list(agent.critic.parameters()), config.tau
+                    )
                 updates += 1
                 for key, value in stats.items():
                     sums[key] = sums.get(key, 0.0) + value.detach()
             epoch += 1
 
-            def mean_of(mode: str, attr: str) -> float:
+            def mean_of(mode: str, attr: str, results: list[tuple[int, str, EpisodeResult]] = results) -> float:
                 vals = [float(getattr(ep, attr)) for _, m, ep in results if m == mode]
                 return float(np.mean(vals)) if vals else float("nan")
 
@@ -577,7 +637,9 @@ def meta_train_pearl(
     return PearlResult(out_dir, epoch, config.epochs, last_row)
 
 
-def load_pearl_agent(run_dir: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[PearlAgent, dict[str, Any]]:
+def load_pearl_agent(
+    run_dir: str | os.PathLike[str], device: str | torch.device = "cpu"
+) -> tuple[PearlAgent, dict[str, Any]]:
     """The meta-trained agent of a ``baseline pearl`` run directory and its ``config.json`` record.
 
     Raises:

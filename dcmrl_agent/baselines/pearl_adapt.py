@@ -63,7 +63,17 @@ from dcmrl_agent.common.utils import CSVLog, episode_fields, episode_row, resolv
 from dcmrl_agent.rl.replay import ReplayBuffer
 
 STAGE = "adapt"
-RESUME_KEYS = ("agent", "optimizer", "buffer", "context", "episode", "env_steps", "numpy_rng", "torch_rng", "trajectories")
+RESUME_KEYS = (
+    "agent",
+    "optimizer",
+    "buffer",
+    "context",
+    "episode",
+    "env_steps",
+    "numpy_rng",
+    "torch_rng",
+    "trajectories",
+)
 
 
 @dataclass(frozen=True)
@@ -102,13 +112,23 @@ def _paper(domain: str) -> PearlAdaptConfig:
 
 def _quick(domain: str) -> PearlAdaptConfig:
     return dataclasses.replace(
-        _paper(domain), episodes=30 if domain == "maze" else 15, batch_size=128, buffer_size=100_000, learning_starts=128
+        _paper(domain),
+        episodes=30 if domain == "maze" else 15,
+        batch_size=128,
+        buffer_size=100_000,
+        learning_starts=128,
     )
 
 
 def _smoke(domain: str) -> PearlAdaptConfig:
     return dataclasses.replace(
-        _paper(domain), condition_episodes=2, episodes=2, batch_size=16, buffer_size=500, learning_starts=16, checkpoint_every=1
+        _paper(domain),
+        condition_episodes=2,
+        episodes=2,
+        batch_size=16,
+        buffer_size=500,
+        learning_starts=16,
+        checkpoint_every=1,
     )
 
 
@@ -153,9 +173,17 @@ def method_of(config: PearlAdaptConfig) -> str:
 
 
 @torch.no_grad()
-def infer_posterior(agent: PearlAgent, episodes: list[EpisodeResult], max_transitions: int, generator: torch.Generator) -> torch.Tensor:
+def infer_posterior(
+    agent: PearlAgent, episodes: list[EpisodeResult], max_transitions: int, generator: torch.Generator
+) -> torch.Tensor:
     """The posterior mean ``(latent,)`` over the episodes' transitions (product of Gaussians)."""
-    feats = torch.cat([transition_features(e.obs, np.tanh(e.skills), e.rewards, e.next_obs) for e in episodes if e.high_level_steps > 0])
+    feats = torch.cat(
+        [
+            transition_features(e.obs, np.tanh(e.skills), e.rewards, e.next_obs)
+            for e in episodes
+            if e.high_level_steps > 0
+        ]
+    )
     if 0 < max_transitions < feats.shape[0]:
         feats = feats[torch.randperm(feats.shape[0], generator=generator)[:max_transitions].sort().values]
     dev = next(agent.parameters()).device
@@ -210,7 +238,9 @@ def adapt_pearl(
         agent, record = load_pearl_agent(meta_dir, dev)
         meta_cfg = agent.config
     if meta_cfg.domain != domain_of_env(env_id) or config.domain != domain_of_env(env_id):
-        raise ConfigError(f"{env_id!r} is a {domain_of_env(env_id)} env; the PEARL run / adaptation config are for {meta_cfg.domain} / {config.domain}")
+        raise ConfigError(
+            f"{env_id!r} is a {domain_of_env(env_id)} env; the PEARL run / adaptation config are for {meta_cfg.domain} / {config.domain}"
+        )
     kwargs = dict(record.get("env_kwargs", {}) if env_kwargs is None else env_kwargs)
     max_steps = config.max_episode_steps or meta_cfg.max_episode_steps
     n_cond = max(config.condition_episodes, 0)
@@ -254,7 +284,9 @@ def adapt_pearl(
     cond: list[EpisodeResult] = []
     if state is None and n_cond:
         prior_ctx = torch.randn((n_cond, meta_cfg.latent_dim), generator=gen).to(dev)
-        cond = collect_primitive(envs[:n_cond], agent, prior_ctx, rng.integers(0, 2**31 - 1, size=n_cond).tolist(), None, max_steps, dev)
+        cond = collect_primitive(
+            envs[:n_cond], agent, prior_ctx, rng.integers(0, 2**31 - 1, size=n_cond).tolist(), None, max_steps, dev
+        )
         for ep in cond:
             write(ep, True)
     if state is not None:
@@ -263,7 +295,9 @@ def adapt_pearl(
         context = infer_posterior(agent, cond, config.posterior_transitions, gen)
     else:
         context = torch.zeros(meta_cfg.latent_dim, device=dev)
-    atomic_write_bytes(os.path.join(out_dir, "context.json"), (json.dumps({"context": context.tolist()}) + "\n").encode())
+    atomic_write_bytes(
+        os.path.join(out_dir, "context.json"), (json.dumps({"context": context.tolist()}) + "\n").encode()
+    )
     ctx_row = context.detach()[None]
 
     # ---- 3. act with the context fixed; PEARL-ft also fine-tunes actor, critics and temperature
@@ -277,7 +311,9 @@ def adapt_pearl(
         for module in trained:
             module.requires_grad_(True)
         agent.log_alpha.requires_grad_(meta_cfg.learn_temperature)
-        params = [p for m in trained for p in m.parameters()] + ([agent.log_alpha] if meta_cfg.learn_temperature else [])
+        params = [p for m in trained for p in m.parameters()] + (
+            [agent.log_alpha] if meta_cfg.learn_temperature else []
+        )
         optimizer = torch.optim.Adam(params, lr=config.lr or meta_cfg.lr, **fast_adam_kwargs(dev))
     critic_params, target_params = list(agent.critic.parameters()), list(agent.critic_target.parameters())
     if state is not None:
@@ -291,7 +327,9 @@ def adapt_pearl(
         agent.train()
         for _ in range(n_updates):
             b = buffer.sample(config.batch_size, gen)
-            out = sac_losses(agent, b.obs[None], b.actions[None], b.rewards[None], b.next_obs[None], b.terminated[None], ctx_row, gen)
+            out = sac_losses(
+                agent, b.obs[None], b.actions[None], b.rewards[None], b.next_obs[None], b.terminated[None], ctx_row, gen
+            )
             optimizer.zero_grad(set_to_none=True)
             (out["critic"] + out["actor"] + out["alpha"]).backward()
             optimizer.step()
@@ -313,9 +351,13 @@ def adapt_pearl(
 
     n_done = episode - n_cond
     deterministic = config.deterministic and not config.fine_tune
-    bar = tqdm(total=config.episodes, initial=n_done, disable=not progress_bar, desc=f"{method} task {task}", unit="episode")
+    bar = tqdm(
+        total=config.episodes, initial=n_done, disable=not progress_bar, desc=f"{method} task {task}", unit="episode"
+    )
     for i in range(n_done, config.episodes):
-        (ep,) = collect_primitive(envs[:1], agent, ctx_row, [int(rng.integers(0, 2**31 - 1))], None, max_steps, dev, deterministic)
+        (ep,) = collect_primitive(
+            envs[:1], agent, ctx_row, [int(rng.integers(0, 2**31 - 1))], None, max_steps, dev, deterministic
+        )
         write(ep, False)
         if optimizer is not None and ep.high_level_steps:
             buffer.add_batch(ep.obs, np.tanh(ep.skills), ep.rewards, ep.next_obs, ep.terminated)

@@ -56,27 +56,58 @@ def apply_overrides(config: Any, items: Optional[list[str]]) -> Any:
 
 def add_adapt_options(a: argparse.ArgumentParser) -> None:
     """The options of ``dcmrl adapt`` that only PEARL / MTRL runs read, and ``--print-config``."""
-    a.add_argument("--no-fine-tune", action="store_true", help="PEARL runs: act with the inferred context, no gradient update (PEARL, not PEARL-ft)")
-    a.add_argument("--from-scratch", action="store_true", help="PEARL runs: SAC with the same networks from random weights, no conditioning (the control)")
-    a.add_argument("--env-kwargs", default=None, help="PEARL runs: gym.make keyword arguments as JSON (default: the meta-training run's)")
+    a.add_argument(
+        "--no-fine-tune",
+        action="store_true",
+        help="PEARL runs: act with the inferred context, no gradient update (PEARL, not PEARL-ft)",
+    )
+    a.add_argument(
+        "--from-scratch",
+        action="store_true",
+        help="PEARL runs: SAC with the same networks from random weights, no conditioning (the control)",
+    )
+    a.add_argument(
+        "--env-kwargs",
+        default=None,
+        help="PEARL runs: gym.make keyword arguments as JSON (default: the meta-training run's)",
+    )
     a.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
-    a.add_argument("--set", action="append", default=None, metavar="KEY=VALUE", help="PEARL / MTRL runs: override one config field (repeatable)")
+    a.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        help="PEARL / MTRL runs: override one config field (repeatable)",
+    )
 
 
 def add_baseline_parsers(bsub: Any, add_common: Callable[[argparse.ArgumentParser], None]) -> None:
     """Register ``baseline pearl`` and ``baseline mtrl``."""
     p = bsub.add_parser("pearl", help="PEARL meta-training on primitive actions (no skills, no offline data)")
     p.add_argument("--env", required=True, help="meta-training task family, e.g. DCMRLMaze-train10-v0")
-    p.add_argument("--env-kwargs", default=None, help='gym.make keyword arguments as JSON, e.g. \'{"reward_type": "dense"}\'')
-    m = bsub.add_parser("mtrl", help="MTRL: per-task skill policies distilled into one shared policy (Distral) over the pre-trained skills")
+    p.add_argument(
+        "--env-kwargs", default=None, help='gym.make keyword arguments as JSON, e.g. \'{"reward_type": "dense"}\''
+    )
+    m = bsub.add_parser(
+        "mtrl",
+        help="MTRL: per-task skill policies distilled into one shared policy (Distral) over the pre-trained skills",
+    )
     m.add_argument("--env", required=True, help="meta-training task family, e.g. DCMRLMaze-train10-v0")
     m.add_argument("--skills", required=True, help="a pretrain-skills run directory of the same domain")
     for q in (p, m):
         q.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
         q.add_argument("--epochs", type=int, default=None, help="training epochs (default: the preset's)")
-        q.add_argument("--stop-after", type=int, default=None, help="stop (with a checkpoint) after this many epochs in total")
+        q.add_argument(
+            "--stop-after", type=int, default=None, help="stop (with a checkpoint) after this many epochs in total"
+        )
         q.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
-        q.add_argument("--set", action="append", default=None, metavar="KEY=VALUE", help="override one config field (repeatable; VALUE is JSON)")
+        q.add_argument(
+            "--set",
+            action="append",
+            default=None,
+            metavar="KEY=VALUE",
+            help="override one config field (repeatable; VALUE is JSON)",
+        )
         add_common(q)
 
 
@@ -127,13 +158,20 @@ def adapt_other(args: argparse.Namespace) -> Optional[int]:
     stage = record.get("stage")
     preset = args.preset or record.get("preset") or "quick"
     domain = domain_of_env(args.env)
-    if stage not in (pearl_mod.STAGE, mtrl_mod.STAGE) and (args.no_fine_tune or args.from_scratch or args.env_kwargs or args.set):
+    if stage not in (pearl_mod.STAGE, mtrl_mod.STAGE) and (
+        args.no_fine_tune or args.from_scratch or args.env_kwargs or args.set
+    ):
         raise ConfigError("--no-fine-tune, --from-scratch, --env-kwargs and --set apply to PEARL / MTRL runs only")
     if stage == pearl_mod.STAGE:
         from dcmrl_agent.baselines.pearl_adapt import adapt_pearl, pearl_adapt_config_from
 
         config = pearl_adapt_config_from(
-            preset, domain, args.condition_episodes, args.episodes, fine_tune=not args.no_fine_tune, from_scratch=args.from_scratch
+            preset,
+            domain,
+            args.condition_episodes,
+            args.episodes,
+            fine_tune=not args.no_fine_tune,
+            from_scratch=args.from_scratch,
         )
         config = apply_overrides(config, args.set)
         if args.print_config:
@@ -159,7 +197,9 @@ def adapt_other(args: argparse.Namespace) -> Optional[int]:
             args.meta, args.env, args.task, args.out, episodes=args.episodes, preset=preset, seed=args.seed,
             device=args.device, resume=args.resume,
         )  # fmt: skip
-        print(f"adapt (mtrl): {r.episodes} episodes, {r.env_steps} env steps, {r.successes} successes; wrote {r.csv_path}")
+        print(
+            f"adapt (mtrl): {r.episodes} episodes, {r.env_steps} env steps, {r.successes} successes; wrote {r.csv_path}"
+        )
         return 0
     if args.print_config:
         from dcmrl_agent.adapt import adapt_config_from

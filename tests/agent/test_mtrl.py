@@ -29,7 +29,10 @@ def skills_dir(tmp_path):
     os.makedirs(skills)
     cfg = skill_preset("smoke")
     save_config_json(skills, {"stage": STAGE, "dataset_id": "none", "seed": 0, "config": to_dict(cfg)})
-    save_checkpoint(skills / CHECKPOINT_NAME, {"model": init_params_(SkillModel(cfg), torch.Generator().manual_seed(0)).state_dict()})
+    save_checkpoint(
+        skills / CHECKPOINT_NAME,
+        {"model": init_params_(SkillModel(cfg), torch.Generator().manual_seed(0)).state_dict()},
+    )
     return skills
 
 
@@ -61,7 +64,19 @@ def test_smoke_training_resume_and_fine_tuning(skills_dir, tmp_path):
     shared, cfg, _ = load_shared_policy(full)
     assert tuple(cfg.hidden_sizes) == tuple(baseline_preset("smoke").sac.hidden_sizes)
     out = tmp_path / "ft"
-    args = ["adapt", "--meta", str(full), "--env", "DCMRLMaze-target-v0", "--task", "0", "--episodes", "2", "--out", str(out)]
+    args = [
+        "adapt",
+        "--meta",
+        str(full),
+        "--env",
+        "DCMRLMaze-target-v0",
+        "--task",
+        "0",
+        "--episodes",
+        "2",
+        "--out",
+        str(out),
+    ]
     assert main([*args, "--device", "cpu", "--no-progress"]) == 0
     rows = read_csv(out / "episodes.csv")
     assert list(rows[0]) == ["episode", "env_steps", "return", "success"] and len(rows) == 2
@@ -83,7 +98,19 @@ def test_fine_tuning_starts_from_the_shared_policy(skills_dir, tmp_path, monkeyp
         return real(agent, *args, **kwargs)
 
     monkeypatch.setattr(sac_mod, "learn", spy)
-    args = ["adapt", "--meta", str(full), "--env", "DCMRLMaze-target-v0", "--task", "0", "--episodes", "1", "--out", str(tmp_path / "ft")]
+    args = [
+        "adapt",
+        "--meta",
+        str(full),
+        "--env",
+        "DCMRLMaze-target-v0",
+        "--task",
+        "0",
+        "--episodes",
+        "1",
+        "--out",
+        str(tmp_path / "ft"),
+    ]
     assert main([*args, "--device", "cpu", "--no-progress"]) == 0
     assert set(seen) == set(shared)
     for key in shared:

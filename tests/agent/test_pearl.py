@@ -19,7 +19,24 @@ TARGET = "DCMRLMaze-target-v0"
 
 
 def pearl(out, *extra):
-    return main(["baseline", "pearl", "--env", ENV, "--preset", "smoke", "--seed", "0", "--out", str(out), "--device", "cpu", "--no-progress", *extra])
+    return main(
+        [
+            "baseline",
+            "pearl",
+            "--env",
+            ENV,
+            "--preset",
+            "smoke",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--device",
+            "cpu",
+            "--no-progress",
+            *extra,
+        ]
+    )
 
 
 def adapt(meta, out, *extra):
@@ -157,6 +174,8 @@ def test_env_kwargs_reach_the_env_and_the_meta_test(tmp_path):
     assert json.loads((out / "config.json").read_text())["env_kwargs"]["reward_type"] == "dense"
     assert float(read_csv(out / "progress.csv")[0]["prior_return"]) > 0  # dense rewards are positive
     test = tmp_path / "dense-test"
-    assert adapt(out, test, "--no-fine-tune", "--condition-episodes", "1", "--episodes", "1") == 0  # the meta run's kwargs
+    assert (
+        adapt(out, test, "--no-fine-tune", "--condition-episodes", "1", "--episodes", "1") == 0
+    )  # the meta run's kwargs
     assert float(read_csv(test / "episodes.csv")[0]["return"]) > 0
     assert pearl(tmp_path / "bad", "--env-kwargs", "[1]") == 2
