@@ -85,6 +85,10 @@ class MTRLConfig:
     #: KL(pi_k || pi_0) the learnable coefficient steers toward, and its initial value
     target_kl: float = 1.0
     init_kl_coef: float = 0.1
+    #: KL(pi_k || skill prior) its own learnable coefficient steers toward, and its initial value: Distral's
+    #: entropy term in SPiRL's form, which keeps the task policies (hence the shared one) on the skills
+    prior_target_kl: float = 1.0
+    init_prior_kl_coef: float = 0.1
     #: weight of the distillation loss of the shared policy
     distill_weight: float = 1.0
     #: high-level transitions per task per update, and each task's replay capacity
@@ -182,6 +186,7 @@ class MTRLAgent(nn.Module):
         )
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_kl_coef = nn.Parameter(torch.tensor(math.log(c.init_kl_coef)))
+        self.log_prior_kl_coef = nn.Parameter(torch.tensor(math.log(c.init_prior_kl_coef)))
 
     def task_dists(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Every task policy on its own states ``(K, B, obs)`` (or on shared ``(B, obs)``): ``(K, B, latent)`` each."""
@@ -205,33 +210,48 @@ class MTRLAgent(nn.Module):
 
 def mtrl_losses(
     agent: MTRLAgent, obs: torch.Tensor, z: torch.Tensor, rewards: torch.Tensor, next_obs: torch.Tensor, terminated: torch.Tensor,
-    generator: torch.Generator,
+    generator: torch.Generator, prior: Optional[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = None,
 ) -> dict[str, torch.Tensor]:  # fmt: skip
-    """One update's losses for ``K`` tasks of ``B`` high-level transitions each (``(K, B, .)`` tensors)."""
+    """One update's losses for ``K`` tasks of ``B`` high-level transitions each (``(K, B, .)`` tensors).
+
+    ``prior``: the skill prior's ``(mean, log_std)`` of ``obs`` and of ``next_obs`` (the replay
+    buffers cache them); ``None`` = no skill-prior term (the task policies see the shared policy only).
+    """
     c = agent.config
     alpha = agent.log_kl_coef.detach().exp()
+    beta = agent.log_prior_kl_coef.detach().exp()
     with torch.no_grad():
         nm, nls = agent.task_dists(next_obs)
         next_z = rsample(nm, nls, generator)
         snm, snls = agent.shared(next_obs)
-        next_kl = kl_diag_gaussians(nm, nls, snm, snls)
+        next_kl = alpha * kl_diag_gaussians(nm, nls, snm, snls)
+        if prior is not None:
+            next_kl = next_kl + beta * kl_diag_gaussians(nm, nls, prior[2], prior[3])
         if c.kl_clip > 0:
             next_kl = next_kl.clamp(max=c.kl_clip)
         next_q = agent.q(next_obs, next_z, target=True).amin(0)
-        target = rewards[..., 0] + c.gamma * (1.0 - terminated[..., 0]) * (next_q - alpha * next_kl)
+        target = rewards[..., 0] + c.gamma * (1.0 - terminated[..., 0]) * (next_q - next_kl)
     q = agent.q(obs, z)
     critic_loss = 0.5 * (q - target[None]).pow(2).mean(dim=(1, 2)).sum()
     mean, log_std = agent.task_dists(obs)
     s_mean, s_log_std = agent.shared(obs)
     kl = kl_diag_gaussians(mean, log_std, s_mean.detach(), s_log_std.detach())  # (K, B)
     q_pi = agent.q(obs, rsample(mean, log_std, generator), detach_params=True).amin(0)
-    actor_loss = (alpha * kl - q_pi).mean()
-    distill = kl_diag_gaussians(mean.detach(), log_std.detach(), s_mean, s_log_std).mean()
+    penalty = alpha * kl
     coef_loss = agent.log_kl_coef * (c.target_kl - kl.detach().mean())
+    prior_kl = kl.new_full((), float("nan"))
+    if prior is not None:
+        pkl = kl_diag_gaussians(mean, log_std, prior[0], prior[1])
+        penalty = penalty + beta * pkl
+        prior_kl = pkl.detach().mean()
+        coef_loss = coef_loss + agent.log_prior_kl_coef * (c.prior_target_kl - prior_kl)
+    actor_loss = (penalty - q_pi).mean()
+    distill = kl_diag_gaussians(mean.detach(), log_std.detach(), s_mean, s_log_std).mean()
     total = critic_loss + actor_loss + c.distill_weight * distill + coef_loss
     return {
         "total": total, "loss/critic": critic_loss.detach(), "loss/actor": actor_loss.detach(), "loss/distill": distill.detach(),
-        "kl/task_to_shared": kl.detach().mean(), "coef": alpha, "q": q.detach().mean(),
+        "kl/task_to_shared": kl.detach().mean(), "kl/task_to_prior": prior_kl, "coef": alpha, "prior_coef": beta,
+        "q": q.detach().mean(),
     }  # fmt: skip
 
 
@@ -262,7 +282,8 @@ def fit_to_prior(
 def progress_fields() -> list[str]:
     return [
         "epoch", "env_steps", "episodes", "updates", "task_return", "task_success", "shared_return", "shared_success",
-        "loss/critic", "loss/actor", "loss/distill", "kl/task_to_shared", "kl/shared_to_prior", "coef", "q", "time_s",
+        "loss/critic", "loss/actor", "loss/distill", "kl/task_to_shared", "kl/task_to_prior", "kl/shared_to_prior",
+        "coef", "prior_coef", "q", "time_s",
     ]  # fmt: skip
 
 
@@ -321,7 +342,7 @@ def train_mtrl(
 
     gen = torch.Generator().manual_seed(seed)
     agent = MTRLAgent(config, n_tasks, obs_dim, latent_dim, gen).to(dev)
-    buffers = [ReplayBuffer(obs_dim, latent_dim, config.buffer_size, dev) for _ in task_ids]
+    buffers = [ReplayBuffer(obs_dim, latent_dim, config.buffer_size, dev, prior=skills.prior) for _ in task_ids]
     rng = np.random.default_rng(seed)
     epoch = env_steps = episodes = updates = 0
     elapsed = 0.0
@@ -407,7 +428,8 @@ def train_mtrl(
                     torch.stack([getattr(b, f) for b in bs])
                     for f in ("obs", "actions", "rewards", "next_obs", "terminated")
                 )
-                stats = mtrl_losses(agent, obs, z, r, nxt, term, gen)
+                prior = tuple(torch.stack([b.prior[j] for b in bs]) for j in range(4))  # type: ignore[index]
+                stats = mtrl_losses(agent, obs, z, r, nxt, term, gen, prior)  # type: ignore[arg-type]
                 optimizer.zero_grad(set_to_none=True)
                 stats.pop("total").backward()
                 optimizer.step()
