@@ -2,12 +2,11 @@
 
 * :mod:`~dcmrl_agent.baselines.spirl`: SPiRL, KL-regularised SAC on the skill prior from scratch;
 * :mod:`~dcmrl_agent.baselines.sac`: SAC (Stable-Baselines3) on raw actions;
-* SiMPL is DCMRL's meta-training with its additions off (:func:`dcmrl_agent.meta.config.with_switches`),
+* :mod:`~dcmrl_agent.baselines.pearl` / :mod:`~dcmrl_agent.baselines.pearl_adapt`: PEARL and
+  PEARL-ft (primitive actions, no skills);
+* :mod:`~dcmrl_agent.baselines.mtrl`: MTRL, per-task skill policies distilled into one;
+* SiMPL is DCMRL's meta-training with its additions off (:func:`dcmrl_agent.meta.config.simpl_config`),
   run by ``dcmrl baseline simpl``.
+
+Nothing is imported here, so the CLI can build its parser without torch.
 """
-
-from dcmrl_agent.baselines.common import BaselineResult
-from dcmrl_agent.baselines.sac import run_sac
-from dcmrl_agent.baselines.spirl import run_spirl
-
-__all__ = ["BaselineResult", "run_sac", "run_spirl"]
