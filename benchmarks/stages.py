@@ -127,7 +127,7 @@ def plan(suite: Suite) -> list[Stage]:
                     config = {
                         "method": method.method, "name": method.name, "args": list(method.args),
                         "env": target.env, "task": task, "seed": seed, "preset": suite.preset,
-                        "episodes": suite.episodes, "domain": suite.domain,
+                        "episodes": method.episodes or suite.episodes, "domain": suite.domain,
                         "settings": preset_settings("trial", method.method, suite.preset, suite.domain),
                     }
                     if method.method in META_METHODS:

@@ -58,6 +58,7 @@ class Method:
     meta_train_env: Optional[str] = None  # overrides the suite's (meta methods only)
     tasks: Optional[tuple[int, ...]] = None  # overrides every target's tasks (e.g. SAC on fewer tasks)
     meta: Optional[str] = None  # a shipped meta-trained model (pretrained:NAME): no meta-training stage
+    episodes: Optional[int] = None  # overrides the suite's target-task episode budget
     seeds: Optional[tuple[int, ...]] = None  # overrides the suite's trial seeds
 
 
@@ -161,7 +162,7 @@ def _method(entry: Any, k: int, domain: str) -> Method:
         entry = {"name": entry, "method": entry}
     if not isinstance(entry, dict):
         raise SuiteError(f"field '{where}' must be a method name or a mapping, got {entry!r}")
-    unknown = set(entry) - {"name", "method", "args", "meta_train_env", "tasks", "seeds", "meta"}
+    unknown = set(entry) - {"name", "method", "args", "meta_train_env", "tasks", "seeds", "meta", "episodes"}
     if unknown:
         raise SuiteError(f"field '{where}' has unknown key(s) {sorted(unknown)}")
     method = _need(entry, "method", str, f"{where}.")
@@ -183,7 +184,12 @@ def _method(entry: Any, k: int, domain: str) -> Method:
     meta = entry.get("meta")
     if meta is not None and (method not in META_METHODS or not isinstance(meta, str) or not meta.startswith("pretrained:")):
         raise SuiteError(f"field '{where}.meta' must be pretrained:NAME on a meta method ({', '.join(META_METHODS)}), got {meta!r}")
-    return Method(name=name, method=method, args=tuple(args), meta_train_env=meta_env, tasks=tasks, seeds=seeds, meta=meta)
+    episodes = entry.get("episodes")
+    if episodes is not None and (not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1):
+        raise SuiteError(f"field '{where}.episodes' must be a positive integer, got {episodes!r}")
+    return Method(
+        name=name, method=method, args=tuple(args), meta_train_env=meta_env, tasks=tasks, seeds=seeds, meta=meta, episodes=episodes
+    )
 
 
 def parse_suite(data: Any, source: str = "<suite>") -> Suite:
@@ -235,6 +241,9 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         methods = tuple(_method(m, k, domain) for k, m in enumerate(_need(data, "methods", list)))
         if not methods:
             raise SuiteError("field 'methods' must list at least one method")
+        for m in methods:
+            if m.episodes is not None and m.method in CONDITIONED_METHODS and m.episodes <= condition:
+                raise SuiteError(f"method {m.name!r}: episodes {m.episodes} must exceed condition_episodes {condition}")
         names = [m.name for m in methods]
         if len(set(names)) != len(names):
             raise SuiteError(f"field 'methods' repeats a name: {names}")

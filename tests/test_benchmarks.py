@@ -322,3 +322,19 @@ def test_a_suite_of_shipped_models_plans_no_training_stage(tmp_path):
     assert all("pretrained:maze-skills" in c for c in commands if c[:2] == ["baseline", "spirl"])
     with pytest.raises(SuiteError, match="meta"):
         parse_suite({**data, "methods": [{"name": "spirl", "method": "spirl", "meta": "pretrained:x"}]})
+
+
+def test_a_method_may_have_its_own_episode_budget():
+    from benchmarks.stages import plan
+    from benchmarks.suite import SuiteError, load_suite, parse_suite
+
+    stages = plan(load_suite("maze-pretrained"))
+    budgets = {s.config["name"]: s.config["episodes"] for s in stages}
+    assert budgets == {"dcmrl": 40, "simpl": 40, "spirl": 40, "sac": 10}
+    data = {
+        "name": "x", "domain": "maze", "preset": "quick", "dataset": {}, "meta_train_env": "DCMRLMaze-train-v0",
+        "target_env": "DCMRLMaze-target-v0", "tasks": [0], "seeds": [0], "episodes": 40, "condition_episodes": 20,
+        "methods": [{"name": "dcmrl", "method": "dcmrl", "episodes": 20}],
+    }  # fmt: skip
+    with pytest.raises(SuiteError, match="must exceed condition_episodes"):
+        parse_suite(data)
