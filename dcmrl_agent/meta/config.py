@@ -226,6 +226,10 @@ def _meta_quick(domain: str) -> MetaConfig:
         encoder_buffer=2_000,
         warmup_encoder_transitions=512,
         warmup_ac_transitions=256,
+        # goal forcing off: the code forces 1 transition in each task's 1024; with quick's 256 that
+        # is 4x the code's rate, and the one 40-task quick run with it diverged at epoch 9 (critic
+        # loss 1e32, policy KL 1e17) where the same run without it stayed stable (docs/fidelity.md)
+        goal_forcing=False,
         epochs=200 if domain == "maze" else 50,
         tasks=0 if domain == "maze" else 10,  # kitchen: the first 10 of the 23 training orderings
         updates_per_epoch=100,
