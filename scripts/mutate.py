@@ -154,7 +154,7 @@ MUTATIONS: list[Mutation] = [
     M("buffers-keep-first", "dcmrl_agent/meta/buffers.py",
       "total -= kept.pop(0).shape[0]",
       "total -= kept.pop(-2).shape[0]",
-      BUFFER_TESTS, "the encoder buffer keeps its first episodes instead of its last"),
+      BUFFER_TESTS + ("tests/agent/test_fidelity.py",), "the encoder buffer keeps its first episodes instead of its last"),
     M("buffers-last-episode-only", "dcmrl_agent/meta/buffers.py",
       "        flat = self._flat[task]\n        if flat is None:\n            raise RuntimeError",
       "        flat = self.enc[task][-1] if self.enc[task] else None\n        if flat is None:\n            raise RuntimeError",
@@ -272,10 +272,7 @@ MUTATIONS: list[Mutation] = [
     M("report-curve-band-90", "benchmarks/stats.py",
       "    def func(s: np.ndarray) -> np.ndarray:\n        with warnings.catch_warnings():",
       "    confidence = 0.9\n\n    def func(s: np.ndarray) -> np.ndarray:\n        with warnings.catch_warnings():",
-      REPORT_TESTS, "the curves' shaded band is a 90% interval",
-      why_survives="the band is only drawn: the report's tests check that curves.png/svg are written, not the "
-      "band's numbers; the reported numbers (results.md, summary.csv) come from aggregate_estimates, whose "
-      "level is tested"),
+      REPORT_TESTS, "the curves' shaded band is a 90% interval"),
 ]
 
 
