@@ -33,10 +33,13 @@ case "$cmd" in
         out=${OUT:-runs/demo}
         # 1. the environments: every maze family driven to a goal, pictures of the task families
         "$VENV/bin/dcmrl-datasets" demo --out "$out/envs"
-        # 2. the whole pipeline on small defaults: dataset -> skills -> meta-training -> adaptation,
-        #    beside the SAC and SPiRL baselines; ends with the adaptation curves
-        "$PY" -m benchmarks.run maze-demo --out "$out/pipeline" --no-resume --no-progress --report
-        echo "adaptation curves: $out/pipeline/curves.png"
+        # 2. the pretrained meta-learners shipped with the package adapted to two target tasks,
+        #    beside SPiRL (on the pretrained skills) and SAC; ends with the report and the curves
+        "$VENV/bin/dcmrl" pretrained list
+        "$PY" -m benchmarks.run maze-pretrained --out "$out/pretrained" --workers 2 --cpus-per-trial 1 --no-resume --no-progress --report
+        echo "adaptation curves: $out/pretrained/curves.png, trajectories: $out/pretrained/trajectories.png"
+        # the whole pipeline from scratch on smoke-sized defaults (machinery, not performance):
+        #   "$PY" -m benchmarks.run maze-demo --out "$out/pipeline" --no-resume --report
         ;;
     test)
         setup

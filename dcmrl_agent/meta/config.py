@@ -230,6 +230,10 @@ def _meta_quick(domain: str) -> MetaConfig:
         # is 4x the code's rate, and the one 40-task quick run with it diverged at epoch 9 (critic
         # loss 1e32, policy KL 1e17) where the same run without it stayed stable (docs/fidelity.md)
         goal_forcing=False,
+        # maze: the paper's triplet weight 1e-4, not the code's 0.1: at 0.1 the quick 40-task DCMRL
+        # run diverged twice (epochs 9 and 22: the encoder KL grew to 20-37 nats, then the policy's
+        # KL and the skill GQ-VAE's commitment jumped and the critic blew up), SiMPL beside it did not
+        contrastive_weight=1e-4 if domain == "maze" else 0.1,
         epochs=200 if domain == "maze" else 50,
         tasks=0 if domain == "maze" else 10,  # kitchen: the first 10 of the 23 training orderings
         updates_per_epoch=100,

@@ -168,7 +168,8 @@ def test_impossible_settings_are_refused_before_training():
 def test_simpl_turns_every_dcmrl_addition_off():
     cfg = simpl_config(meta_preset("quick"))
     assert (cfg.contrastive, cfg.gqvae, cfg.goal_forcing, cfg.method) == (False, False, False, "simpl")
-    assert meta_preset("paper").goal_forcing and meta_preset("quick").contrastive_weight == 0.1
+    assert meta_preset("paper").goal_forcing and meta_preset("paper").contrastive_weight == 0.1
+    assert meta_preset("quick").contrastive_weight == 1e-4 and meta_preset("quick", "kitchen").contrastive_weight == 0.1
     assert not meta_preset("quick").goal_forcing  # 4x the code's forcing rate at quick batch sizes diverged once
     assert meta_preset("paper", "kitchen").contrastive_weight == 0.1  # the code: 0.1 in both domains
 
