@@ -23,7 +23,7 @@ A suite (every field checked, errors name the field)::
       - {name: dcmrl-no-gqvae, method: dcmrl, args: [--no-gqvae]}
       - {name: dcmrl-40-tasks, method: dcmrl, meta_train_env: DCMRLMaze-train-v0}
       - {name: sac, method: sac, tasks: [0, 1, 2], seeds: [0]}   # fewer trials for one method
-      - {name: dcmrl, method: dcmrl, meta: pretrained:maze-dcmrl} # a shipped meta-training
+      - {name: simpl, method: simpl, meta: pretrained:maze-simpl} # a shipped meta-training
 """
 
 from __future__ import annotations

@@ -135,7 +135,7 @@ def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
         "fine-tuning for --episodes episodes. Writes episodes.csv (one row per episode; conditioning 1/0) and "
         "context.json under --out.",
         "  dcmrl adapt --meta runs/dcmrl --env DCMRLMaze-target-v0 --task 0 --seed 0 --out runs/adapt-t0\n"
-        "  dcmrl adapt --meta pretrained:maze-dcmrl --env DCMRLMaze-target-v0 --task 3 --episodes 30 --out /tmp/a",
+        "  dcmrl adapt --meta pretrained:maze-simpl --env DCMRLMaze-target-v0 --task 3 --episodes 30 --out /tmp/a",
     )  # fmt: skip
     a.add_argument("--meta", required=True, help="a meta-train (or baseline simpl) run directory")
     a.add_argument("--env", required=True, help="target env id, e.g. DCMRLMaze-target-v0")

@@ -1,0 +1,59 @@
+"""The models shipped inside the package: pretrained:NAME works wherever a run directory is expected."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dcmrl_agent.cli import main
+from dcmrl_agent.common.utils import read_csv
+from dcmrl_agent.pretrained import INDEX, ROOT, list_pretrained, resolve_run_dir
+
+#: DCMRL is not shipped: its quick 40-task meta-training diverged (README, "maze-evidence")
+SHIPPED = ("maze-skills", "maze-simpl")
+
+
+def test_the_shipped_models_are_listed_small_and_recorded(capsys):
+    names = [m["name"] for m in list_pretrained()]
+    assert sorted(names) == sorted(SHIPPED)
+    size = sum(p.stat().st_size for p in ROOT.rglob("*") if p.is_file() and p.suffix in (".pt", ".json"))
+    assert size < 8e6  # a few MB at most
+    for m in json.loads(INDEX.read_text())["models"]:
+        assert m["command"] and m["stage"] in ("pretrain-skills", "meta-train")
+    assert main(["pretrained", "list"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"pretrained:{n}" in out for n in SHIPPED)
+
+
+def test_meta_learners_name_their_skills_portably():
+    for name in ("maze-simpl",):
+        record = json.loads((ROOT / name / "config.json").read_text())
+        assert record["skills"] == "pretrained:maze-skills" and record["env"] == "DCMRLMaze-train-v0"
+
+
+def test_an_unknown_name_is_one_clear_error(tmp_path, capsys):
+    with pytest.raises(FileNotFoundError, match="shipped: maze-simpl, maze-skills"):
+        resolve_run_dir("pretrained:nope")
+    assert main(["adapt", "--meta", "pretrained:nope", "--env", "DCMRLMaze-target-v0", "--task", "0", "--out", str(tmp_path / "a")]) == 2
+    assert "no pretrained model 'nope'" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()
+
+
+@pytest.mark.parametrize("meta", ["pretrained:maze-simpl"])
+def test_adapt_a_pretrained_meta_learner(meta, tmp_path):
+    out = tmp_path / "adapt"
+    assert main(["adapt", "--meta", meta, "--env", "DCMRLMaze-target-v0", "--task", "0", "--preset", "smoke",
+                 "--out", str(out), "--device", "cpu", "--no-progress"]) == 0  # fmt: skip
+    rows = read_csv(out / "episodes.csv")
+    assert [r["conditioning"] for r in rows] == ["1", "1", "0", "0"]
+    assert json.loads((out / "config.json").read_text())["meta"] == meta  # recorded portably
+
+
+def test_evaluate_and_spirl_take_the_pretrained_skills(tmp_path):
+    assert main(["evaluate", "skills", "--skills", "pretrained:maze-skills", "--episodes", "1", "--steps", "50",
+                 "--out", str(tmp_path / "eval")]) == 0  # fmt: skip
+    assert (tmp_path / "eval" / "coverage.json").exists()
+    assert main(["baseline", "spirl", "--env", "DCMRLMaze-target-v0", "--task", "0", "--skills", "pretrained:maze-skills",
+                 "--episodes", "1", "--preset", "smoke", "--out", str(tmp_path / "spirl"), "--device", "cpu"]) == 0  # fmt: skip
+    assert len(read_csv(tmp_path / "spirl" / "episodes.csv")) == 1
