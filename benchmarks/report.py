@@ -606,8 +606,9 @@ def plot_trajectories(runs: list[dict[str, Any]], out: Path) -> Optional[Path]:
     return path
 
 
-def plot_meta_training(out: Path, window: int) -> Optional[Path]:
-    """Training-task success (kitchen: subtasks completed in order) over meta-training epochs, one line per meta stage."""
+def plot_meta_training(out: Path, window: int, dest: Optional[Path] = None) -> Optional[Path]:
+    """Training-task success (kitchen: subtasks completed in order) over meta-training epochs, one line per
+    meta stage of the run folder ``out``; the picture goes to ``dest`` (default ``out``)."""
     from dcmrl_envs.maze.plot import pyplot
 
     curves = []
@@ -638,7 +639,7 @@ def plot_meta_training(out: Path, window: int) -> Optional[Path]:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = out / "meta_training.png"
+    path = (dest or out) / "meta_training.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -660,7 +661,7 @@ def write_report(runs: list[dict[str, Any]], out: Path, window: int = 10, seed: 
                plot_profiles(runs, domain, window, out, seed, reps)]
     extras = [plot_improvement(pois, out)]
     if run_dir is not None:
-        extras += [plot_trajectories(runs, out), plot_meta_training(run_dir, window)]
+        extras += [plot_trajectories(runs, out), plot_meta_training(run_dir, window, out)]
     written += [p for p in extras if p]
     return table, written
 
