@@ -51,7 +51,7 @@ from dcmrl_agent.common.checkpoint import (
     torch_rng_state,
 )
 from dcmrl_agent.common.collect import EpisodeResult, collect_episodes
-from dcmrl_agent.common.config import DOMAINS, PRESETS, ConfigError, to_dict
+from dcmrl_agent.common.config import ConfigError, lookup_preset, to_dict
 from dcmrl_agent.common.envs import domain_of_env, make_env
 from dcmrl_agent.common.nets import fast_adam_kwargs
 from dcmrl_agent.common.utils import EPISODE_FIELDS as BASE_EPISODE_FIELDS
@@ -131,11 +131,7 @@ def adapt_preset(name: str, domain: str = "maze") -> AdaptConfig:
     Raises:
         ConfigError: unknown preset or domain.
     """
-    if domain not in DOMAINS:
-        raise ConfigError(f"unknown domain {domain!r}; known domains: {', '.join(DOMAINS)}")
-    if name not in _ADAPT_PRESETS:
-        raise ConfigError(f"unknown preset {name!r} for AdaptConfig; known presets: {', '.join(PRESETS)}")
-    return _ADAPT_PRESETS[name](domain)
+    return lookup_preset(_ADAPT_PRESETS, "AdaptConfig", name, domain)
 
 
 @dataclass(frozen=True)

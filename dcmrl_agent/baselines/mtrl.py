@@ -52,7 +52,14 @@ from dcmrl_agent.common.checkpoint import (
     torch_rng_state,
 )
 from dcmrl_agent.common.collect import EpisodeResult, collect_episodes
-from dcmrl_agent.common.config import DOMAINS, PRESETS, BaselineConfig, ConfigError, baseline_preset, from_dict, to_dict
+from dcmrl_agent.common.config import (
+    BaselineConfig,
+    ConfigError,
+    baseline_preset,
+    from_dict,
+    lookup_preset,
+    to_dict,
+)
 from dcmrl_agent.common.envs import check_skills_domain, domain_of_env, make_env
 from dcmrl_agent.common.nets import EnsembleMLP, GaussianMLP, fast_adam_kwargs, init_params_, kl_diag_gaussians, rsample
 from dcmrl_agent.common.utils import CSVLog, resolve_device
@@ -151,11 +158,7 @@ def mtrl_preset(name: str, domain: str = "maze") -> MTRLConfig:
     Raises:
         ConfigError: unknown preset or domain.
     """
-    if domain not in DOMAINS:
-        raise ConfigError(f"unknown domain {domain!r}; known domains: {', '.join(DOMAINS)}")
-    if name not in _PRESETS:
-        raise ConfigError(f"unknown preset {name!r} for MTRLConfig; known presets: {', '.join(PRESETS)}")
-    return _PRESETS[name](domain)
+    return lookup_preset(_PRESETS, "MTRLConfig", name, domain)
 
 
 def mtrl_config_from(preset: str, domain: str, epochs: Optional[int] = None) -> MTRLConfig:

@@ -60,7 +60,7 @@ from dcmrl_agent.common.checkpoint import (
     torch_rng_state,
 )
 from dcmrl_agent.common.collect import EpisodeResult, collect_episodes
-from dcmrl_agent.common.config import DOMAINS, PRESETS, ConfigError, from_dict, to_dict
+from dcmrl_agent.common.config import ConfigError, from_dict, lookup_preset, to_dict
 from dcmrl_agent.common.envs import domain_of_env, make_env
 from dcmrl_agent.common.nets import (
     EnsembleMLP,
@@ -191,11 +191,7 @@ def pearl_preset(name: str, domain: str = "maze") -> PearlConfig:
     Raises:
         ConfigError: unknown preset name or domain.
     """
-    if domain not in DOMAINS:
-        raise ConfigError(f"unknown domain {domain!r}; known domains: {', '.join(DOMAINS)}")
-    if name not in _PRESETS:
-        raise ConfigError(f"unknown preset {name!r} for PearlConfig; known presets: {', '.join(PRESETS)}")
-    return _PRESETS[name](domain)
+    return lookup_preset(_PRESETS, "PearlConfig", name, domain)
 
 
 def pearl_config_from(preset: str, domain: str, epochs: Optional[int] = None) -> PearlConfig:

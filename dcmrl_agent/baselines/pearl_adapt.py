@@ -56,7 +56,7 @@ from dcmrl_agent.common.checkpoint import (
     torch_rng_state,
 )
 from dcmrl_agent.common.collect import EpisodeResult
-from dcmrl_agent.common.config import DOMAINS, PRESETS, ConfigError, from_dict, to_dict
+from dcmrl_agent.common.config import ConfigError, from_dict, lookup_preset, to_dict
 from dcmrl_agent.common.envs import FixedTask, domain_of_env, make_env
 from dcmrl_agent.common.nets import fast_adam_kwargs
 from dcmrl_agent.common.utils import CSVLog, episode_fields, episode_row, resolve_device
@@ -141,11 +141,7 @@ def pearl_adapt_preset(name: str, domain: str = "maze") -> PearlAdaptConfig:
     Raises:
         ConfigError: unknown preset or domain.
     """
-    if domain not in DOMAINS:
-        raise ConfigError(f"unknown domain {domain!r}; known domains: {', '.join(DOMAINS)}")
-    if name not in _PRESETS:
-        raise ConfigError(f"unknown preset {name!r} for PearlAdaptConfig; known presets: {', '.join(PRESETS)}")
-    return _PRESETS[name](domain)
+    return lookup_preset(_PRESETS, "PearlAdaptConfig", name, domain)
 
 
 def pearl_adapt_config_from(

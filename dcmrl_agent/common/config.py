@@ -133,6 +133,7 @@ class BaselineConfig:
 
 
 _C = TypeVar("_C", SkillConfig, SACConfig, BaselineConfig)
+_T = TypeVar("_T")
 AnyConfig = Union[SkillConfig, SACConfig, BaselineConfig]
 
 
@@ -225,10 +226,18 @@ def preset(cls: type[_C], name: str, domain: str = "maze") -> _C:
     Raises:
         ConfigError: unknown preset name or domain.
     """
+    return lookup_preset(_PRESET_TABLE[cls], cls.__name__, name, domain)
+
+
+def lookup_preset(table: Mapping[str, Callable[[str], _T]], kind: str, name: str, domain: str) -> _T:
+    """``table[name](domain)``: the preset ``name`` of the config class named ``kind``, every table's lookup.
+
+    Raises:
+        ConfigError: unknown preset name or domain.
+    """
     _check_domain(domain)
-    table = _PRESET_TABLE[cls]
     if name not in table:
-        raise ConfigError(f"unknown preset {name!r} for {cls.__name__}; known presets: {', '.join(table)}")
+        raise ConfigError(f"unknown preset {name!r} for {kind}; known presets: {', '.join(table)}")
     return table[name](domain)
 
 

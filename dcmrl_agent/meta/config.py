@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Literal, Optional
 
-from dcmrl_agent.common.config import DOMAINS, PRESETS, ConfigError
+from dcmrl_agent.common.config import ConfigError, lookup_preset
 
 STAGE = "meta-train"
 
@@ -291,11 +291,7 @@ def meta_preset(name: str, domain: str = "maze") -> MetaConfig:
     Raises:
         ConfigError: unknown preset name or domain.
     """
-    if domain not in DOMAINS:
-        raise ConfigError(f"unknown domain {domain!r}; known domains: {', '.join(DOMAINS)}")
-    if name not in _META_PRESETS:
-        raise ConfigError(f"unknown preset {name!r} for MetaConfig; known presets: {', '.join(PRESETS)}")
-    return _META_PRESETS[name](domain)
+    return lookup_preset(_META_PRESETS, "MetaConfig", name, domain)
 
 
 def with_switches(
