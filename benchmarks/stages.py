@@ -111,7 +111,7 @@ def plan(suite: Suite) -> list[Stage]:
             continue
         trainer = "pearl" if method.method in PEARL_METHODS else method.method
         name = "pearl" if method.method in PEARL_METHODS and not method.args else method.name
-        extra = {"env_kwargs": suite.env_kwargs} if suite.env_kwargs else {}
+        extra = {"env_kwargs": suite.kwargs_of("meta")} if suite.kwargs_of("meta") else {}
         for seed in suite.meta_seeds(method):
             metas[method.name, seed] = add(
                 "meta", f"{name}-seed{seed}",
@@ -133,8 +133,8 @@ def plan(suite: Suite) -> list[Stage]:
                     if method.method in META_METHODS:
                         if method.method in CONDITIONED_METHODS:
                             config["condition_episodes"] = suite.condition_episodes
-                        if method.method in PEARL_METHODS and suite.env_kwargs:
-                            config["env_kwargs"] = suite.env_kwargs
+                        if method.method in PEARL_METHODS and suite.kwargs_of("target"):
+                            config["env_kwargs"] = suite.kwargs_of("target")
                         if method.meta is not None:
                             config["meta"] = method.meta
                             deps: tuple[Stage, ...] = ()

@@ -17,6 +17,8 @@ A suite (every field checked, errors name the field)::
     meta_seed: 0                      # optional: every trial adapts the meta-training of this seed
                                       # (default: trial seed s adapts the meta-training of seed s)
     env_kwargs: {reward_type: dense}  # optional gym.make kwargs of every env (PEARL methods only)
+    meta_env_kwargs: {goals: [[2, 4]]} # optional: merged over env_kwargs for the meta-training env only
+    target_env_kwargs: {goals: [[6, 4]]} #   ... and for the target env only (held-out goals)
     methods:                          # sac | spirl | simpl | dcmrl | pearl | pearl-ft | pearl-sac | mtrl, or a variant:
       - sac
       - dcmrl
@@ -87,6 +89,13 @@ class Suite:
     description: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    #: merged over ``env_kwargs`` for the meta-training env / the target env only
+    meta_env_kwargs: dict[str, Any] = field(default_factory=dict)
+    target_env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def kwargs_of(self, role: str) -> dict[str, Any]:
+        """The ``gym.make`` kwargs of the ``"meta"`` (meta-training) or ``"target"`` env."""
+        return {**self.env_kwargs, **(self.meta_env_kwargs if role == "meta" else self.target_env_kwargs)}
 
     def meta_env(self, method: Method) -> str:
         return method.meta_train_env or self.meta_train_env
@@ -253,11 +262,13 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         description = data.get("description", "")
         if not isinstance(description, str):
             raise SuiteError("field 'description' must be a string")
-        env_kwargs = data.get("env_kwargs", {})
-        if not isinstance(env_kwargs, dict):
-            raise SuiteError(f"field 'env_kwargs' must be a mapping, got {env_kwargs!r}")
-        if env_kwargs and any(m.method not in PEARL_METHODS for m in methods):
-            raise SuiteError(f"field 'env_kwargs' applies to {', '.join(PEARL_METHODS)} only; the suite also runs other methods")
+        kwargs = {}
+        for key in ("env_kwargs", "meta_env_kwargs", "target_env_kwargs"):
+            kwargs[key] = data.get(key, {})
+            if not isinstance(kwargs[key], dict):
+                raise SuiteError(f"field {key!r} must be a mapping, got {kwargs[key]!r}")
+            if kwargs[key] and any(m.method not in PEARL_METHODS for m in methods):
+                raise SuiteError(f"field {key!r} applies to {', '.join(PEARL_METHODS)} only; the suite also runs other methods")
     except SuiteError as err:
         raise SuiteError(f"{source}: {err}") from None
     return Suite(
@@ -275,7 +286,9 @@ def parse_suite(data: Any, source: str = "<suite>") -> Suite:
         meta_seed=meta_seed,
         skills=skills,
         description=description,
-        env_kwargs=dict(env_kwargs),
+        env_kwargs=dict(kwargs["env_kwargs"]),
+        meta_env_kwargs=dict(kwargs["meta_env_kwargs"]),
+        target_env_kwargs=dict(kwargs["target_env_kwargs"]),
     )
 
 

@@ -111,6 +111,16 @@ def test_stages_are_shared_and_keyed_by_config():
     assert all(s.config["env_kwargs"] == {"reward_type": "dense"} for s in pearl)
     with pytest.raises(SuiteError, match="env_kwargs"):
         parse_suite({**SMALL, "env_kwargs": {"reward_type": "dense"}})  # sac and spirl take no env kwargs
+    # held-out goals: the meta-training env and the target env get their own kwargs over the shared ones
+    split = plan(parse_suite({
+        **SMALL, "methods": ["pearl"], "env_kwargs": {"reward_type": "dense"},
+        "meta_env_kwargs": {"goals": [[2, 4]]}, "target_env_kwargs": {"goals": [[6, 4]]},
+    }))
+    assert {s.kind: s.config["env_kwargs"] for s in split} == {
+        "meta": {"reward_type": "dense", "goals": [[2, 4]]}, "trial": {"reward_type": "dense", "goals": [[6, 4]]},
+    }
+    with pytest.raises(SuiteError, match="target_env_kwargs"):
+        parse_suite({**SMALL, "methods": ["pearl"], "target_env_kwargs": [1]})
     sac_only = plan(parse_suite({**SMALL, "methods": ["sac"]}))
     assert [s.kind for s in sac_only] == ["trial", "trial"]  # SAC needs no dataset or skills
 
