@@ -71,7 +71,11 @@ def preset_settings(kind: str, method: str, preset: str, domain: str) -> dict[st
     if kind == "meta":
         from dcmrl_agent.meta.config import meta_preset
 
-        return to_dict(meta_preset(preset, domain))
+        settings = to_dict(meta_preset(preset, domain))
+        # set by the method, not by the preset (SiMPL: off, DCMRL: on, see simpl_config); left out of
+        # the key so that the meta stages run before the switch existed stay valid
+        settings.pop("critic_clips_skills")
+        return settings
     if method in META_METHODS:  # a meta method's trial: adaptation
         from dcmrl_agent.adapt import adapt_preset
 

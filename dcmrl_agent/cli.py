@@ -104,6 +104,15 @@ def _meta_args(p: argparse.ArgumentParser, switches: bool) -> None:
             "--contrastive-sampler", choices=("code", "two-stage"), default=None,
             help="how triplet sets are drawn: code (the public DCMRL code, default) or two-stage (the paper's reading)",
         )  # fmt: skip
+        p.add_argument(
+            "--raw-critic-skills", action="store_true",
+            help="the critic values the raw skill sample, as the public code (default: the executed, clipped skill; raw diverged in DCMRL runs)",
+        )  # fmt: skip
+    else:
+        p.add_argument(
+            "--critic-clips-skills", action="store_true",
+            help="the critic values the executed, clipped skill, as DCMRL's default (default: the raw sample, as SiMPL's code)",
+        )  # fmt: skip
     _add_common(p)
 
 
@@ -324,7 +333,7 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
 
     config = meta_preset(args.preset, domain_of_env(args.env))
     if simpl:
-        config = with_switches(simpl_config(config), epochs=args.epochs)
+        config = with_switches(simpl_config(config), epochs=args.epochs, critic_clips_skills=True if args.critic_clips_skills else None)
     else:
         config = with_switches(
             config,
@@ -337,6 +346,7 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
             execute_codes=True if args.execute_codes else None,
             goal_forcing=False if args.no_goal_forcing else None,
             contrastive_sampler=args.contrastive_sampler,
+            critic_clips_skills=False if args.raw_critic_skills else None,
         )
     if args.print_config:
         return _print_config(config, args.preset)

@@ -61,6 +61,8 @@ def actor_critic_losses(
         nm, nls = agent.policy(next_obs, ctx_d, pm_next, pls_next)
         nm, nls = agent.quantize_skill(nm, nls, pm_next, pls_next)
         next_z = rsample(nm, nls, generator)
+        if c.critic_clips_skills:
+            next_z = next_z.clamp(-c.latent_bound, c.latent_bound)
         next_kl = kl_diag_gaussians(nm, nls, pm_next, pls_next)[..., None]
         clip = c.kl_clip if kl_clip is None else kl_clip
         if clip > 0:
@@ -84,6 +86,8 @@ def actor_critic_losses(
         out["skill_indices"] = gq.indices
     z = rsample(mean, log_std, generator)
     kl = kl_diag_gaussians(mean, log_std, pm_now, pls_now)  # (T, B)
+    if c.critic_clips_skills:  # zero Q gradient outside the box: only the KL acts there
+        z = z.clamp(-c.latent_bound, c.latent_bound)
     q_pi = agent.critic(torch.cat([obs, ctx_d, z], -1).reshape(T * B, -1), detach_params=True).amin(0).reshape(T, B)
     actor_loss = (alpha * kl - q_pi).mean()
     out.update(critic=critic_loss, actor=actor_loss, kl=kl.detach().mean(1), q=q.detach().mean())

@@ -174,7 +174,8 @@ def load_meta_agent(
             f"{run_dir!r} was meta-trained by an older dcmrl whose GQ-VAEs acted differently (executed codes, "
             "absolute skill codes); meta-train it again"
         )
-    config = from_dict(MetaConfig, record["config"])
+    # runs recorded before the switch existed valued the raw skill sample
+    config = from_dict(MetaConfig, {"critic_clips_skills": False, **record["config"]})
     state = load_checkpoint(os.path.join(run_dir, CHECKPOINT_NAME), ["agent", "epoch"], map_location="cpu")
     dev = resolve_device(device)
     if skills_dir is None:

@@ -23,6 +23,13 @@ class MetaConfig:
     max_episode_steps: int = 0
     #: executed skills are clipped to [-latent_bound, latent_bound]
     latent_bound: float = 4.0
+    #: the critic values the skill that is executed, ``clip(z, -latent_bound, latent_bound)``, in the
+    #: actor's loss and the critic target (the replay only ever holds clipped skills), so the actor
+    #: gets no Q gradient outside the box and only the KL acts there. False = the public code's raw
+    #: sample, whose Q outside the box is the critic's extrapolation: DCMRL diverged that way in all
+    #: three quick 40-task runs (the policy's KL jumped to 1e2-1e7, then the critic to 1e7-1e32);
+    #: SiMPL (:func:`simpl_config`) keeps the code's raw sample, measured stable (docs/fidelity.md)
+    critic_clips_skills: bool = True
     # ---- task-context encoder (set transformer)
     #: context dimension e (5 maze, 6 kitchen)
     context_dim: int = 5
@@ -306,6 +313,7 @@ def with_switches(
     execute_codes: Optional[bool] = None,
     goal_forcing: Optional[bool] = None,
     contrastive_sampler: Optional[str] = None,
+    critic_clips_skills: Optional[bool] = None,
 ) -> MetaConfig:
     """``config`` with the ablation switches that are not ``None`` applied (the CLI's flags)."""
     changes: dict[str, Any] = {}
@@ -313,7 +321,8 @@ def with_switches(
         changes.update(context_gq_execute=execute_codes, skill_gq_execute=execute_codes)
     for name, value in (("contrastive", contrastive), ("gqvae", gqvae), ("quantizer", quantizer),
                         ("context_codes", context_codes), ("skill_codes", skill_codes), ("epochs", epochs),
-                        ("goal_forcing", goal_forcing), ("contrastive_sampler", contrastive_sampler)):  # fmt: skip
+                        ("goal_forcing", goal_forcing), ("contrastive_sampler", contrastive_sampler),
+                        ("critic_clips_skills", critic_clips_skills)):  # fmt: skip
         if value is not None:
             changes[name] = value
     if changes.get("contrastive_sampler", config.contrastive_sampler) not in ("code", "two-stage"):
@@ -329,8 +338,9 @@ def with_switches(
 
 
 def simpl_config(config: MetaConfig) -> MetaConfig:
-    """SiMPL: ``config`` with every DCMRL addition off (triplet loss, GQ-VAEs, goal-transition forcing)."""
-    return dataclasses.replace(config, contrastive=False, gqvae=False, goal_forcing=False)
+    """SiMPL: ``config`` with every DCMRL addition off (triplet loss, GQ-VAEs, goal-transition forcing),
+    and the critic on the raw skill sample as SiMPL's code (``critic_clips_skills=False``)."""
+    return dataclasses.replace(config, contrastive=False, gqvae=False, goal_forcing=False, critic_clips_skills=False)
 
 
 def check_feasible(config: MetaConfig, n_tasks: int, high_level_steps: int) -> None:
