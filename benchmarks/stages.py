@@ -72,9 +72,10 @@ def preset_settings(kind: str, method: str, preset: str, domain: str) -> dict[st
         from dcmrl_agent.meta.config import meta_preset
 
         settings = to_dict(meta_preset(preset, domain))
-        # set by the method, not by the preset (SiMPL: off, DCMRL: on, see simpl_config); left out of
-        # the key so that the meta stages run before the switch existed stay valid
-        settings.pop("critic_clips_skills")
+        if method == "simpl":
+            # SiMPL runs with it off whatever the preset says (simpl_config); left out of SiMPL's key
+            # so that its meta stages run before the switch existed stay valid
+            settings.pop("critic_clips_skills")
         return settings
     if method in META_METHODS:  # a meta method's trial: adaptation
         from dcmrl_agent.adapt import adapt_preset
