@@ -215,3 +215,27 @@ def test_fine_tuning_starts_from_an_empty_buffer_and_waits_for_learning_starts(t
     assert 0 < int(state["buffer"]["size"]) <= fine_tune_steps
     before = load_checkpoint(meta_dir / CHECKPOINT_NAME, ["agent"])["agent"]
     assert all(torch.equal(before[k], v) for k, v in state["agent"].items() if k in before)  # never updated
+
+
+@pytest.mark.parametrize("clips", [True, False])
+def test_critic_values_the_executed_clipped_skill_when_asked(clips):
+    # a tiny box: nearly every sampled skill lies outside it
+    agent = _agent(contrastive=False, gqvae=False, latent_bound=0.01, critic_clips_skills=clips)
+    seen: dict[str, torch.Tensor] = {}
+    for name in ("critic", "critic_target"):
+        net = getattr(agent, name)
+        real = net.forward
+
+        def spy(x, detach_params=False, _name=name, _real=real):
+            if _name == "critic_target" or detach_params:  # the target's and the actor's Q, not the stored skills'
+                seen[_name] = x.detach()[:, -10:]
+            return _real(x, detach_params) if _name == "critic" else _real(x)
+
+        net.forward = spy
+    stats = meta_losses(agent, _batch(agent), torch.Generator().manual_seed(0))
+    for name in ("critic", "critic_target"):
+        inside = bool((seen[name].abs() <= 0.01 + 1e-7).all())
+        assert inside == clips, name
+    assert torch.isfinite(stats["total"])
+    # SiMPL keeps the code's raw sample; DCMRL's preset clips
+    assert meta_preset("quick").critic_clips_skills and not simpl_config(meta_preset("quick")).critic_clips_skills
