@@ -6,6 +6,7 @@ Subcommands::
     dcmrl baseline spirl --env ID --task K --skills DIR --episodes N --seed S --out DIR [--preset P] [--resume]
     dcmrl baseline sac   --env ID --task K --episodes N --seed S --out DIR [--preset P] [--resume]
     dcmrl evaluate skills --skills DIR [--env ID] --episodes N --seed S --out DIR [--steps T]   (maze coverage / kitchen subtasks)
+    dcmrl evaluate video --policy RUN|expert [--env ID] [--task K] --out FILE.gif|FILE.mp4 [--episodes N] [--fps F] [--max-frames M]
     dcmrl meta-train --env ID --skills DIR --preset P --seed S --out DIR [--resume] [switches]
     dcmrl baseline simpl --env ID --skills DIR --preset P --seed S --out DIR [--resume]
     dcmrl adapt --meta DIR --env ID --task K --condition-episodes 20 --episodes N --seed S --out DIR [--resume]
@@ -218,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     ptsub = pt.add_subparsers(dest="pretrained", required=True)
     ptsub.add_parser("list", help="list the shipped models: name, what they are, the command that made them")
 
-    e = sub.add_parser("evaluate", help="evaluate pre-trained skills")
+    e = sub.add_parser("evaluate", help="evaluate pre-trained skills, or watch a policy (a GIF / MP4 of its episodes)")
     esub = e.add_subparsers(dest="evaluate", required=True)
     k = esub.add_parser(
         "skills",
@@ -243,7 +244,60 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--overwrite", action="store_true", help="replace existing results in --out")
     k.add_argument("--device", type=device, default="cpu", help="cpu, cuda or auto (default cpu: one observation at a time)")
     k.add_argument("--threads", type=non_negative_int, default=0, help="torch intra-op threads (0 = torch's default)")
+    _add_video_parser(esub)
     return parser
+
+
+def _int_in(low: int, high: int) -> Any:
+    """An ``argparse`` type: an integer in ``[low, high]``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {value}")
+        return value
+
+    parse.__name__ = f"integer in [{low}, {high}]"
+    return parse
+
+
+def _add_video_parser(esub: Any) -> None:
+    """Register ``evaluate video`` on the ``evaluate`` subparsers."""
+    from dcmrl_agent.video import MAX_FPS, MAX_FRAMES_LIMIT
+
+    v = _help(
+        esub, "video", "render episodes of a trained policy (or the kitchen's scripted expert) to a GIF or an MP4",
+        "Roll out --episodes episodes of a policy on one task and write their frames to --out (.gif, or .mp4 with "
+        "imageio-ffmpeg: pip install \"dcmrl[viz]\"). The run's kind comes from the stage in its config.json: "
+        "pretrain-skills (skills drawn from the skill prior every H steps), adapt (the adapted DCMRL / SiMPL policy "
+        "with its inferred context fixed), meta-train (not adapted: a context drawn from N(0, I) per episode, as "
+        "adapt's conditioning episodes act; run dcmrl adapt to see the adapted policy), baseline spirl (its latest "
+        "checkpoint) and baseline sac (the finished run's sb3_sac.zip); --policy expert is the kitchen's scripted "
+        "expert. PEARL and MTRL runs are not supported. Episodes longer than 2 x --max-frames steps are recorded "
+        "every 2nd, 4th, ... step, and the clip keeps at most --max-frames frames. The kitchen renders MuJoCo "
+        "offscreen: with MUJOCO_GL unset, egl is tried, then osmesa. Prints one summary line (frames, episodes, "
+        "success and kitchen subtasks, the file and its size).",
+        "  dcmrl evaluate video --policy pretrained:maze-skills --env DCMRLMaze-target-v0 --task 0 --out skills.gif\n"
+        "  dcmrl adapt --meta pretrained:maze-simpl --env DCMRLMaze-target-v0 --task 0 --preset quick --episodes 10 --out /tmp/a\n"
+        "  dcmrl evaluate video --policy /tmp/a --out adapted.gif          # env and task: the run's own\n"
+        "  dcmrl evaluate video --policy expert --env DCMRLKitchen-target-v0 --task 0 --out kitchen.mp4",
+    )  # fmt: skip
+    v.add_argument("--policy", required=True, metavar="RUN", help="a run directory (pretrain-skills, adapt, meta-train, baseline spirl or sac), pretrained:NAME, or expert")
+    v.add_argument("--env", default=None, help="env id (default: the env the run recorded; needed for skills runs and the expert)")
+    v.add_argument("--task", type=non_negative_int, default=None, help="task index within the env's family (default: the run's own task, else 0)")
+    v.add_argument("--out", required=True, metavar="FILE", help="the video file: FILE.gif or FILE.mp4 (written whole, or not at all)")
+    v.add_argument("--seed", type=seed, default=0, help="seed of the episodes' starts and of the policy's noise (default 0)")
+    v.add_argument("--episodes", type=positive_int, default=1, help="episodes in the clip, one after the other (default 1)")
+    v.add_argument("--fps", type=_int_in(1, MAX_FPS), default=15, help=f"frames per second, 1..{MAX_FPS} (default 15)")
+    v.add_argument(
+        "--max-frames", type=_int_in(1, MAX_FRAMES_LIMIT), default=200,
+        help=f"most frames in the clip, 1..{MAX_FRAMES_LIMIT} (default 200; longer episodes skip frames)",
+    )  # fmt: skip
+    v.add_argument("--deterministic", action="store_true", help="act with the mean of the policy's Gaussian instead of sampling")
+    v.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
 
 
 def _print_config(config: Any, preset: Optional[str]) -> int:
@@ -436,6 +490,17 @@ def _evaluate_kitchen_skills(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate_video(args: argparse.Namespace) -> int:
+    from dcmrl_agent.video import record_video, summary_line
+
+    result = record_video(
+        args.policy, args.env, args.task, args.out, seed=args.seed, episodes=args.episodes, fps=args.fps,
+        max_frames=args.max_frames, deterministic=args.deterministic, overwrite=args.overwrite,
+    )  # fmt: skip
+    print(summary_line(result))
+    return 0
+
+
 def _pretrained_list() -> int:
     from dcmrl_agent.pretrained import list_pretrained
 
@@ -498,6 +563,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return run_baseline(args)
         if args.command == "evaluate" and args.evaluate == "skills":
             return _evaluate_skills(args)
+        if args.command == "evaluate" and args.evaluate == "video":
+            return _evaluate_video(args)
     except (FileExistsError, CheckpointError, ConfigError, DatasetError, FileNotFoundError, ValueError) as err:
         text = describe_os_error(err) if isinstance(err, OSError) else str(err)
         print(f"{name}: error: {one_line(text)}", file=sys.stderr)
