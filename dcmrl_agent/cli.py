@@ -266,7 +266,7 @@ def _int_in(low: int, high: int) -> Any:
 
 def _add_video_parser(esub: Any) -> None:
     """Register ``evaluate video`` on the ``evaluate`` subparsers."""
-    from dcmrl_agent.video import MAX_FPS, MAX_FRAMES_LIMIT
+    from dcmrl_agent.video.frames import MAX_FPS, MAX_FRAMES_LIMIT  # no torch at parse time
 
     v = _help(
         esub, "video", "render episodes of a trained policy (or the kitchen's scripted expert) to a GIF or an MP4",

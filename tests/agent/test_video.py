@@ -11,6 +11,7 @@ import pytest
 
 from dcmrl_agent import video
 from dcmrl_agent.cli import main
+from dcmrl_agent.video import frames as video_frames
 
 iio = pytest.importorskip("imageio.v3")
 
@@ -189,7 +190,7 @@ def test_mp4_without_imageio_ffmpeg_says_what_to_install(untrained_skills, tmp_p
 
 def test_a_user_gl_backend_that_cannot_render_is_one_line(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "nonsense")
-    monkeypatch.setattr(video, "_gl_checked", {})
+    monkeypatch.setattr(video_frames, "_gl_checked", {})
     assert render("expert", tmp_path / "k.gif", env="DCMRLKitchen-target-v0", task="0") == 2
     one_error_line(capsys, "MUJOCO_GL='nonsense'", "cannot render", "unset MUJOCO_GL")
     assert leftovers(tmp_path) == []
