@@ -29,7 +29,8 @@ Writes into ``OUT`` (or ``--out``):
   ``conditioning``, ``ep30``, ``ep50``, ... (the checkpoints the budget reaches), ``final``,
   ``median_final``, ``iqm_final`` (``mean`` holds the point estimate of each), and
   ``prob_improvement_final`` / ``prob_improvement_ep50`` (P(method > versus));
-- ``results.md``: the tables;
+- ``results.md``: the tables, and the meta-learners' scores per meta-training seed beside each
+  meta-training's end level (training-task score over its last epochs);
 - ``curves.png`` / ``curves.svg``: mean score per episode from the first fine-tuning episode on,
   with stratified-bootstrap 95% bands, the conditioning episodes' score as a shaded band over their
   episodes, and the levels the papers report at their episodes;
@@ -177,6 +178,7 @@ def load_runs(out: Path) -> list[dict[str, Any]]:
                 "task": int(config["task"]),
                 "seed": int(config["seed"]),
                 "meta_seed": _meta_seed_of(config, meta_seeds),
+                "meta_key": next((k for k in config.get("inputs", []) if k in meta_seeds), None),
                 "domain": domain,
                 "folder": folder,
                 "episode": np.arange(1, len(rows) + 1),  # numbered from 1; the CSV counts from 0
@@ -431,6 +433,85 @@ def markdown_report(rows: list[dict[str, Any]], pois: list[dict[str, Any]], doma
     return "\n".join(lines) + "\n"
 
 
+PER_SEED_METRICS = ("conditioning", "ep30", "ep50", "final")
+
+
+def per_meta_seed(runs: list[dict[str, Any]], window: int, seed: int = 0, reps: Optional[int] = None) -> list[dict[str, Any]]:
+    """One row per (env, meta-learner, meta-training seed): the mean of ``PER_SEED_METRICS`` with its interval.
+
+    The spread between these rows is what one meta-training seed hides: the main table pools the
+    seeds, these rows say whether one seed carries the mean.
+    """
+    out = []
+    kw = {"seed": seed, **({"reps": reps} if reps else {})}
+    longest = max(len(r["score"]) for r in runs)
+    metrics = [m for m in PER_SEED_METRICS if not m.startswith("ep") or int(m[2:]) <= longest]
+    for env in sorted({r["env"] for r in runs}):
+        for method in _methods(runs, env):
+            seeds = sorted({r["meta_seed"] for r in runs if r["env"] == env and r["method"] == method and r.get("meta_seed") is not None})
+            for meta_seed in seeds:
+                group = [r for r in runs if r["env"] == env and r["method"] == method and r.get("meta_seed") == meta_seed]
+                row: dict[str, Any] = {"env": env, "method": method, "meta_seed": meta_seed, "runs": len(group),
+                                       "meta_key": group[0].get("meta_key")}
+                for metric in metrics:
+                    m = matrix_of(group, metric, window)
+                    row[metric] = None if m is None else stats.aggregate_estimates(m, ("mean",), **kw)["mean"]
+                out.append(row)
+    return out
+
+
+def meta_training_levels(out: Path, window: int) -> dict[str, dict[str, float]]:
+    """Stage key of each meta stage of the run folder -> its epochs run and the mean of the last
+    ``window`` epochs' training-task score (``train``), and in posterior / prior mode where logged."""
+    levels = {}
+    for stage_file in [f / STAGE for f in _current(out, "meta/*/" + STAGE)]:
+        progress = stage_file.parent / RUN / "progress.csv"
+        if not progress.exists():
+            continue
+        config = json.loads(stage_file.read_text())
+        with progress.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+        if not rows:
+            continue
+        kitchen = "kitchen" in str(config.get("env", "")).lower()
+        level = {"epochs": float(len(rows))}
+        for key, column in (("train", "train"), ("posterior", "posterior"), ("prior", "prior")):
+            name = f"{column}_{'return' if kitchen else 'success'}"
+            values = [float(r[name]) for r in rows[-window:] if r.get(name) not in (None, "")]
+            if values:
+                level[key] = float(np.mean(values))
+        levels[stage_file.parent.name.rsplit("-", 1)[-1]] = level
+    return levels
+
+
+def per_seed_markdown(rows: list[dict[str, Any]], levels: dict[str, dict[str, float]], window: int) -> str:
+    """The per-meta-seed table (empty string when no meta-learner ran)."""
+    if not rows:
+        return ""
+    metrics = [m for m in PER_SEED_METRICS if any(m in r for r in rows)]
+    label = {"conditioning": "conditioning", "final": "final", **{m: f"ep {m[2:]}" for m in metrics if m.startswith("ep")}}
+    lines = [
+        "",
+        "Per meta-training seed: each meta-learner's runs grouped by the meta-training they adapted (mean with a 95% "
+        f"bootstrap interval), beside that meta-training's own end level (training-task score, mean of its last {window} "
+        "epochs, all / posterior-mode / prior-mode episodes).",
+        "",
+        "| target env | method | meta seed | runs | " + " | ".join(label[m] for m in metrics)
+        + " | meta-training epochs | training score at the end (all / posterior / prior) |",
+        "| --- | --- | ---: | ---: | " + " | ".join("---:" for _ in metrics) + " | ---: | ---: |",
+    ]
+    for r in rows:
+        level = levels.get(r.get("meta_key") or "")
+        if level:
+            end = " / ".join(f"{level[k]:.2f}" if k in level else "—" for k in ("train", "posterior", "prior"))
+            epochs = f"{level['epochs']:.0f}"
+        else:
+            end, epochs = "—", "—"
+        lines.append(f"| {r['env']} | {r['method']} | {r['meta_seed']} | {r['runs']} | "
+                     + " | ".join(_fmt(r.get(m)) for m in metrics) + f" | {epochs} | {end} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 # ---------------------------------------------------------------------------------------------- plots
 def _colours(methods: Sequence[str]) -> dict[str, Any]:
     from dcmrl_envs.maze.plot import pyplot
@@ -656,6 +737,7 @@ def write_report(runs: list[dict[str, Any]], out: Path, window: int = 10, seed: 
     pois = improvements(runs, window, seed, reps)
     write_summary(rows, pois, out / "summary.csv")
     table = markdown_report(rows, pois, domain, window, checkpoints(runs))
+    table += per_seed_markdown(per_meta_seed(runs, window, seed, reps), meta_training_levels(run_dir, window) if run_dir else {}, window)
     (out / "results.md").write_text(table)
     written = [out / "results_tidy.csv", out / "summary.csv", out / "results.md", *plot_curves(runs, domain, window, out, seed, reps),
                plot_profiles(runs, domain, window, out, seed, reps)]

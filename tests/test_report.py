@@ -100,11 +100,34 @@ def test_report_scores_hand_made_episodes_csvs(tmp_path):
     for name in ("curves.png", "curves.svg", "profiles.png", "improvement.png"):
         assert (tmp_path / name).stat().st_size > 1000
 
-    # the same report again from the tidy file alone
+    # the same report again from the tidy file alone (without the run folders' meta-training levels)
     again = tmp_path / "again"
     assert report_main(["--from-tidy", str(tmp_path / "results_tidy.csv"), "--out", str(again), "--reps", "200"]) == 0
-    for name in ("results.md", "summary.csv", "results_tidy.csv"):
+    for name in ("summary.csv", "results_tidy.csv"):
         assert (again / name).read_text() == (tmp_path / name).read_text()
+    split = "Per meta-training seed"
+    assert (again / "results.md").read_text().split(split)[0] == table.split(split)[0]
+
+
+def test_per_meta_seed_rows_beside_each_meta_trainings_end_level(tmp_path):
+    # meta seed 0 solves task 0 and 1 after conditioning, seed 1 neither; seed 0's meta-training ended higher
+    for seed, key, success, train in ((0, "k0", 1, [0.1] * 5 + [0.5] * 10), (1, "k1", 0, [0.1] * 15)):
+        _fake_meta(tmp_path, "dcmrl", seed, key)
+        progress = tmp_path / "meta" / f"dcmrl-seed{seed}-{key}" / RUN
+        progress.mkdir()
+        with (progress / "progress.csv").open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["epoch", "train_success", "posterior_success", "prior_success"])
+            for epoch, value in enumerate(train, 1):
+                w.writerow([epoch, value, value, 0.0])
+        for task in range(2):
+            _fake_trial(tmp_path, "dcmrl", task, seed, [0] * 20 + [success] * 30, conditioning=20, meta_key=key)
+    _fake_trial(tmp_path, "sac", 0, 0, [0] * 50)
+    assert report_main([str(tmp_path), "--reps", "200"]) == 0
+    table = (tmp_path / "results.md").read_text().split("Per meta-training seed")[1]
+    assert "| DCMRLMaze-target-v0 | dcmrl | 0 | 2 | 0.00 [0.00, 0.00] | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] | 15 | 0.50 / 0.50 / 0.00 |" in table
+    assert "| DCMRLMaze-target-v0 | dcmrl | 1 | 2 | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] | 15 | 0.10 / 0.10 / 0.00 |" in table
+    assert "| sac |" not in table  # no meta-training: no per-seed row
 
 
 def test_an_older_tidy_file_counts_from_0_and_takes_meta_seeds_from_the_suite(tmp_path):
