@@ -146,8 +146,10 @@ def _check_domain(domain: str) -> None:
 def _skill_paper(domain: str) -> SkillConfig:
     if domain == "maze":
         return SkillConfig(domain="maze", obs_dim=4, action_dim=2, beta=1e-2, epochs=200.0)
-    # FrankaKitchen-v1 state: 59-dim robot + object state, 9-dim joint velocity action
-    return SkillConfig(domain="kitchen", obs_dim=59, action_dim=9, beta=5e-4, epochs=100.0)
+    # FrankaKitchen-v1 state: 59-dim robot + object state, 9-dim joint velocity action; the reference's
+    # kitchen checkpoints (DCMRL reproduce/test/spirl_pretrained_kitchen.pt) have a 6-layer skill
+    # policy and a 7-layer prior (the maze's: 4 and 6)
+    return SkillConfig(domain="kitchen", obs_dim=59, action_dim=9, beta=5e-4, epochs=100.0, policy_layers=6, prior_layers=7)
 
 
 def _skill_quick(domain: str) -> SkillConfig:

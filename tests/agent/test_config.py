@@ -33,6 +33,10 @@ def test_paper_numbers():
     maze, kitchen = preset(SkillConfig, "paper", "maze"), preset(SkillConfig, "paper", "kitchen")
     assert (maze.horizon, maze.latent_dim, maze.encoder_hidden, maze.policy_layers, maze.prior_layers) == (10, 10, 128, 4, 6)
     assert maze.beta == 1e-2 and kitchen.beta == 5e-4
+    # the reference's kitchen checkpoints: 6-layer skill policy, 7-layer prior (quick keeps the sizes)
+    for name in ("paper", "quick"):
+        k = preset(SkillConfig, name, "kitchen")
+        assert (k.horizon, k.latent_dim, k.encoder_hidden, k.policy_hidden, k.policy_layers, k.prior_layers) == (10, 10, 128, 128, 6, 7)
     sac = preset(SACConfig, "paper", "maze")
     assert (sac.gamma, sac.tau, sac.lr, sac.n_critics) == (0.99, 0.005, 3e-4, 2)
 
