@@ -340,7 +340,7 @@ def test_a_method_may_have_its_own_episode_budget():
 
     stages = plan(load_suite("maze-pretrained"))
     budgets = {s.config["name"]: s.config["episodes"] for s in stages}
-    assert budgets == {"simpl": 40, "spirl": 40, "sac": 10}
+    assert budgets == {"dcmrl": 40, "simpl": 40, "spirl": 40, "sac": 10}
     data = {
         "name": "x", "domain": "maze", "preset": "quick", "dataset": {}, "meta_train_env": "DCMRLMaze-train-v0",
         "target_env": "DCMRLMaze-target-v0", "tasks": [0], "seeds": [0], "episodes": 40, "condition_episodes": 20,

@@ -1,9 +1,8 @@
 name: maze-pretrained
 description: >-
-  The README's main job - the pretrained SiMPL meta-learner shipped with the package
-  (pretrained:maze-simpl; quick preset, meta-trained on the 40-task family; no pretrained DCMRL:
-  its quick meta-training diverged, see the README)
-  adapted to two target tasks (20 conditioning + 20 fine-tuning episodes) beside SPiRL on the
+  The README's main job - the pretrained DCMRL and SiMPL meta-learners shipped with the package
+  (pretrained:maze-dcmrl, pretrained:maze-simpl; quick preset, meta-trained on the 40-task family
+  for 100 epochs, meta seed 0 of maze-evidence) adapted to two target tasks (20 conditioning + 20 fine-tuning episodes) beside SPiRL on the
   pretrained skills and SAC from scratch (10 episodes: its 2000-step episodes are the slow part).
   No training stage: a few minutes on 2 cores. One seed - a demonstration, not evidence (see
   maze-evidence).
@@ -18,6 +17,7 @@ seeds: [0]
 episodes: 40
 condition_episodes: 20
 methods:
+  - {name: dcmrl, method: dcmrl, meta: pretrained:maze-dcmrl}
   - {name: simpl, method: simpl, meta: pretrained:maze-simpl}
   - spirl
   - {name: sac, method: sac, tasks: [0], episodes: 10}

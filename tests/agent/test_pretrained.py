@@ -10,8 +10,7 @@ from dcmrl_agent.cli import main
 from dcmrl_agent.common.utils import read_csv
 from dcmrl_agent.pretrained import INDEX, ROOT, list_pretrained, resolve_run_dir
 
-#: DCMRL is not shipped: its quick 40-task meta-training diverged (README, "maze-evidence")
-SHIPPED = ("maze-skills", "maze-simpl")
+SHIPPED = ("maze-skills", "maze-simpl", "maze-dcmrl")
 
 
 def test_the_shipped_models_are_listed_small_and_recorded(capsys):
@@ -27,20 +26,20 @@ def test_the_shipped_models_are_listed_small_and_recorded(capsys):
 
 
 def test_meta_learners_name_their_skills_portably():
-    for name in ("maze-simpl",):
+    for name in ("maze-simpl", "maze-dcmrl"):
         record = json.loads((ROOT / name / "config.json").read_text())
         assert record["skills"] == "pretrained:maze-skills" and record["env"] == "DCMRLMaze-train-v0"
 
 
 def test_an_unknown_name_is_one_clear_error(tmp_path, capsys):
-    with pytest.raises(FileNotFoundError, match="shipped: maze-simpl, maze-skills"):
+    with pytest.raises(FileNotFoundError, match="shipped: maze-dcmrl, maze-simpl, maze-skills"):
         resolve_run_dir("pretrained:nope")
     assert main(["adapt", "--meta", "pretrained:nope", "--env", "DCMRLMaze-target-v0", "--task", "0", "--out", str(tmp_path / "a")]) == 2
     assert "no pretrained model 'nope'" in capsys.readouterr().err
     assert not (tmp_path / "a").exists()
 
 
-@pytest.mark.parametrize("meta", ["pretrained:maze-simpl"])
+@pytest.mark.parametrize("meta", ["pretrained:maze-simpl", "pretrained:maze-dcmrl"])
 def test_adapt_a_pretrained_meta_learner(meta, tmp_path):
     out = tmp_path / "adapt"
     assert main(["adapt", "--meta", meta, "--env", "DCMRLMaze-target-v0", "--task", "0", "--preset", "smoke",
@@ -57,3 +56,11 @@ def test_evaluate_and_spirl_take_the_pretrained_skills(tmp_path):
     assert main(["baseline", "spirl", "--env", "DCMRLMaze-target-v0", "--task", "0", "--skills", "pretrained:maze-skills",
                  "--episodes", "1", "--preset", "smoke", "--out", str(tmp_path / "spirl"), "--device", "cpu"]) == 0  # fmt: skip
     assert len(read_csv(tmp_path / "spirl" / "episodes.csv")) == 1
+
+
+def test_shipped_meta_learners_load_with_the_critic_they_were_trained_with():
+    from dcmrl_agent.meta.agent import load_meta_agent
+
+    # maze-simpl was recorded before the switch existed: it valued the raw skill sample
+    assert not load_meta_agent("pretrained:maze-simpl")[0].config.critic_clips_skills
+    assert load_meta_agent("pretrained:maze-dcmrl")[0].config.critic_clips_skills
