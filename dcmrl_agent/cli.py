@@ -521,7 +521,7 @@ def _pretrained_list() -> int:
     for m in models:
         last = ", ".join(f"{k} {v}" for k, v in m.get("last_progress", {}).items())
         print(f"pretrained:{m['name']:<14} {m['description']} ({m.get('bytes', 0) / 1e6:.1f} MB){'; ' + last if last else ''}")
-    print(f"made by: {models[0].get('command', '?')}")
+        print(f"    made by: {m.get('command', '?')}")
     return 0
 #: what ``dcmrl`` prints when torch is missing (a ``pip install .`` without the ``agent`` extra)
 TORCH_MISSING = (
