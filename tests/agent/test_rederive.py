@@ -148,13 +148,15 @@ def test_meta_actor_critic_losses_per_task_alpha_and_next_state_prior():
     g2 = cloned(gen)
     eps_next, eps_now = torch.randn(T, B, 10, generator=g2), torch.randn(T, B, 10, generator=g2)
     with torch.no_grad():
-        z2 = nm + nls.exp() * eps_next
+        bound = agent.config.latent_bound  # the critic values the executed skill, clipped to the box (the default)
+        assert agent.config.critic_clips_skills
+        z2 = (nm + nls.exp() * eps_next).clamp(-bound, bound)
         q_next = agent.critic_target(torch.cat([next_obs, ctx, z2], -1).reshape(T * B, -1)).min(0).values.reshape(T, B)
         y = rewards[..., 0] + 0.95 * (1 - terminated[..., 0]) * (q_next - alpha * next_kl.clamp(max=clip))
         q = agent.critic(torch.cat([obs, ctx, skills], -1).reshape(T * B, -1))[:, :, 0]
         critic = sum(0.5 * ((q[i] - y.reshape(-1)) ** 2).mean() for i in range(agent.config.n_critics))
         m, ls = agent.policy(obs, ctx, pm, pls)
-        z = m + ls.exp() * eps_now
+        z = (m + ls.exp() * eps_now).clamp(-bound, bound)
         kl_now = kl(m, ls, pm, pls)
         q_pi = agent.critic(torch.cat([obs, ctx, z], -1).reshape(T * B, -1)).min(0).values.reshape(T, B)
         actor = (alpha * kl_now - q_pi).mean()
