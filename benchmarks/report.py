@@ -460,27 +460,33 @@ def per_meta_seed(runs: list[dict[str, Any]], window: int, seed: int = 0, reps: 
     return out
 
 
-def meta_training_levels(out: Path, window: int) -> dict[str, dict[str, float]]:
-    """Stage key of each meta stage of the run folder -> its epochs run and the mean of the last
-    ``window`` epochs' training-task score (``train``), and in posterior / prior mode where logged."""
-    levels = {}
+def meta_progress(out: Path) -> list[tuple[str, dict[str, Any], list[dict[str, str]]]]:
+    """``(stage key, stage config, progress.csv rows)`` of every meta stage of the run folder's plan that logged any."""
+    found = []
     for stage_file in [f / STAGE for f in _current(out, "meta/*/" + STAGE)]:
         progress = stage_file.parent / RUN / "progress.csv"
         if not progress.exists():
             continue
-        config = json.loads(stage_file.read_text())
         with progress.open(newline="") as f:
             rows = list(csv.DictReader(f))
-        if not rows:
-            continue
+        if rows:
+            found.append((stage_file.parent.name.rsplit("-", 1)[-1], json.loads(stage_file.read_text()), rows))
+    return found
+
+
+def meta_training_levels(out: Path, window: int) -> dict[str, dict[str, float]]:
+    """Stage key of each meta stage of the run folder -> its epochs run and the mean of the last
+    ``window`` epochs' training-task score (``train``), and in posterior / prior mode where logged."""
+    levels = {}
+    for key, config, rows in meta_progress(out):
         kitchen = "kitchen" in str(config.get("env", "")).lower()
         level = {"epochs": float(len(rows))}
-        for key, column in (("train", "train"), ("posterior", "posterior"), ("prior", "prior")):
-            name = f"{column}_{'return' if kitchen else 'success'}"
+        for mode in ("train", "posterior", "prior"):
+            name = f"{mode}_{'return' if kitchen else 'success'}"
             values = [float(r[name]) for r in rows[-window:] if r.get(name) not in (None, "")]
             if values:
-                level[key] = float(np.mean(values))
-        levels[stage_file.parent.name.rsplit("-", 1)[-1]] = level
+                level[mode] = float(np.mean(values))
+        levels[key] = level
     return levels
 
 
@@ -694,13 +700,7 @@ def plot_meta_training(out: Path, window: int, dest: Optional[Path] = None) -> O
 
     curves = []
     kitchen = False
-    for stage_file in [f / STAGE for f in _current(out, "meta/*/" + STAGE)]:
-        progress = stage_file.parent / RUN / "progress.csv"
-        if not progress.exists():
-            continue
-        config = json.loads(stage_file.read_text())
-        with progress.open(newline="") as f:
-            rows = list(csv.DictReader(f))
+    for _, config, rows in meta_progress(out):
         stage_kitchen = "kitchen" in str(config.get("env", "")).lower()
         kitchen = kitchen or stage_kitchen
         column = "train_return" if stage_kitchen else "train_success"

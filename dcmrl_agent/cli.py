@@ -34,6 +34,7 @@ from dcmrl_envs.argtypes import (
     OneLineParser,
     describe_os_error,
     device,
+    int_in,
     non_negative_int,
     one_line,
     positive_float,
@@ -257,22 +258,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _int_in(low: int, high: int) -> Any:
-    """An ``argparse`` type: an integer in ``[low, high]``."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {text!r}") from None
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {value}")
-        return value
-
-    parse.__name__ = f"integer in [{low}, {high}]"
-    return parse
-
-
 def _add_video_parser(esub: Any) -> None:
     """Register ``evaluate video`` on the ``evaluate`` subparsers."""
     from dcmrl_agent.video.frames import MAX_FPS, MAX_FRAMES_LIMIT  # no torch at parse time
@@ -300,9 +285,9 @@ def _add_video_parser(esub: Any) -> None:
     v.add_argument("--out", required=True, metavar="FILE", help="the video file: FILE.gif or FILE.mp4 (written whole, or not at all)")
     v.add_argument("--seed", type=seed, default=0, help="seed of the episodes' starts and of the policy's noise (default 0)")
     v.add_argument("--episodes", type=positive_int, default=1, help="episodes in the clip, one after the other (default 1)")
-    v.add_argument("--fps", type=_int_in(1, MAX_FPS), default=15, help=f"frames per second, 1..{MAX_FPS} (default 15)")
+    v.add_argument("--fps", type=int_in(1, MAX_FPS), default=15, help=f"frames per second, 1..{MAX_FPS} (default 15)")
     v.add_argument(
-        "--max-frames", type=_int_in(1, MAX_FRAMES_LIMIT), default=200,
+        "--max-frames", type=int_in(1, MAX_FRAMES_LIMIT), default=200,
         help=f"most frames in the clip, 1..{MAX_FRAMES_LIMIT} (default 200; longer episodes skip frames)",
     )  # fmt: skip
     v.add_argument("--deterministic", action="store_true", help="act with the mean of the policy's Gaussian instead of sampling")

@@ -6,7 +6,7 @@ import argparse
 import errno
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 
 def positive_int(text: str) -> int:
@@ -20,20 +20,28 @@ def positive_int(text: str) -> int:
     return value
 
 
-def float_in(low: float, high: float) -> Callable[[str], float]:
-    """A float in ``[low, high]``."""
-
-    def parse(text: str) -> float:
+def _in_range(kind: type, what: str, low: Any, high: Any) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
         try:
-            value = float(text)
+            value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected {what} in [{low}, {high}], got {text!r}") from None
         if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"expected a value in [{low}, {high}], got {value}")
+            raise argparse.ArgumentTypeError(f"expected {what} in [{low}, {high}], got {value}")
         return value
 
-    parse.__name__ = f"number in [{low}, {high}]"
+    parse.__name__ = f"{what.split()[-1]} in [{low}, {high}]"
     return parse
+
+
+def float_in(low: float, high: float) -> Callable[[str], float]:
+    """A float in ``[low, high]``."""
+    return _in_range(float, "a number", low, high)
+
+
+def int_in(low: int, high: int) -> Callable[[str], int]:
+    """An integer in ``[low, high]``."""
+    return _in_range(int, "an integer", low, high)
 
 
 def non_negative_int(text: str) -> int:
