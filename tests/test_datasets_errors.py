@@ -17,6 +17,7 @@ import pytest
 from dcmrl_envs.cli import main
 from dcmrl_envs.datasets import common
 from dcmrl_envs.datasets.maze import MazeDatasetConfig, generate_maze_dataset
+from tests.cli_helpers import one_error_line
 
 minari = pytest.importorskip("minari")
 REPO = Path(__file__).resolve().parent.parent
@@ -33,15 +34,6 @@ def datasets(tmp_path, monkeypatch):
 def tiny(datasets):
     generate_maze_dataset(MazeDatasetConfig(episodes=3, seed=1), "dcmrl/tiny-v0", progress=False)
     return datasets / "dcmrl" / "tiny-v0" / "data"
-
-
-def one_error_line(capsys, *needles: str) -> str:
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1, err
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in err, err
-    return err
 
 
 def no_tmp_folders(root: Path) -> bool:

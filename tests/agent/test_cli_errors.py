@@ -21,6 +21,7 @@ from dcmrl_agent.common.config import skill_preset, to_dict
 from dcmrl_agent.common.nets import init_params_
 from dcmrl_agent.common.utils import read_csv
 from dcmrl_agent.skills.model import STAGE, SkillModel
+from tests.cli_helpers import one_error_line
 
 REPO = Path(__file__).resolve().parents[2]
 TARGET = "DCMRLMaze-target-v0"
@@ -39,15 +40,6 @@ def write_skills(out: Path, domain: str = "maze") -> str:
 @pytest.fixture
 def skills(tmp_path):
     return write_skills(tmp_path / "skills")
-
-
-def one_error_line(capsys, *needles: str) -> str:
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1, err
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in err, err
-    return err
 
 
 def usage_error(capsys, argv, *needles: str) -> str:

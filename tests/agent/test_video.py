@@ -12,6 +12,7 @@ import pytest
 from dcmrl_agent import video
 from dcmrl_agent.cli import main
 from dcmrl_agent.video import frames as video_frames
+from tests.cli_helpers import one_error_line
 
 iio = pytest.importorskip("imageio.v3")
 
@@ -30,15 +31,6 @@ def printed_frames(capsys) -> tuple[int, str]:
     out = capsys.readouterr().out.strip()
     assert len(out.splitlines()) == 1, out
     return int(re.search(r"(\d+) frames", out).group(1)), out
-
-
-def one_error_line(capsys, *needles: str) -> str:
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1, err
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in err, err
-    return err
 
 
 def leftovers(folder) -> list[str]:
