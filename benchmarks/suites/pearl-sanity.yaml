@@ -1,19 +1,21 @@
 name: pearl-sanity
 description: >-
-  Proof that our PEARL is PEARL, on a task family where PEARL is known to work - an open 7x7 maze,
-  dense reward exp(-distance), goals 1-3 cells from the start (the train10 and target goals carried
-  onto the open layout, disjoint), success within 1.0 (the paper's radius), 200-step episodes. PEARL meta-trains on the
-  10 training goals (primitive actions, no skills), then on each of the 10 held-out goals it runs 20
-  conditioning episodes in prior mode and acts with the inferred context, no gradient step. Beside it
-  SAC without meta-training (PEARL's own SAC learner from random weights, one update per env step)
-  with the same 40 episodes. The critic bootstraps through success terminations (oyster's goal tasks
-  never terminate; with a dense reward a terminal goal would be avoided).
+  Proof that our PEARL is PEARL, on a task family where PEARL is known to work: an open 7x7 maze,
+  start in the centre (4, 4), dense reward exp(-distance), 200-step episodes, success within 0.5.
+  PEARL meta-trains on 8 goals on a ring of radius 3 around the start (every 45 degrees), then on
+  each of the 8 held-out goals halfway between them (radius 3, rotated 22.5 degrees) runs 20
+  conditioning episodes in prior mode and acts with the inferred context, no gradient step. Beside
+  it SAC without meta-training (PEARL's own SAC learner from random weights, one update per env
+  step) with the same 40 episodes. Reward scale 100: with exp(-d) rewards in [0, 1] oyster's 5
+  collapses the context posterior to the prior (measured, docs/fidelity.md). The critic bootstraps
+  through success terminations (oyster's goal tasks never terminate; with a dense reward a terminal
+  goal would be avoided).
 domain: maze
 preset: quick
 dataset: {preset: smoke, seed: 0}  # unused: neither method needs skills
 meta_train_env: DCMRLMaze-train10-v0
 target_env: DCMRLMaze-target-v0
-tasks: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+tasks: [0, 1, 2, 3, 4, 5, 6, 7]
 seeds: [0]
 episodes: 40
 condition_episodes: 20
@@ -28,14 +30,18 @@ env_kwargs:
     #OOOOOOO#
     #OOOOOOO#
     #########
+  start: [4.0, 4.0]
   reward_type: dense
-  allow_degenerate: true  # the carried goals collide on this small layout (listed in a warning)
-  success_radius: 1.0
+  success_radius: 0.5
   max_episode_steps: 200
+meta_env_kwargs:
+  goals: [[1.0, 4.0], [1.88, 6.12], [4.0, 7.0], [6.12, 6.12], [7.0, 4.0], [6.12, 1.88], [4.0, 1.0], [1.88, 1.88]]
+target_env_kwargs:
+  goals: [[1.23, 5.15], [2.85, 6.77], [5.15, 6.77], [6.77, 5.15], [6.77, 2.85], [5.15, 1.23], [2.85, 1.23], [1.23, 2.85]]
 methods:
   - name: pearl
     method: pearl
-    args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64]
+    args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64, --set, reward_scale=100]
   - name: sac-scratch
     method: pearl-sac
-    args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64]
+    args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64, --set, reward_scale=100]
