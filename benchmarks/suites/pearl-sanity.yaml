@@ -6,8 +6,10 @@ description: >-
   each of the 8 held-out goals halfway between them (radius 3, rotated 22.5 degrees) runs 20
   conditioning episodes in prior mode and acts with the inferred context, no gradient step. Beside
   it SAC without meta-training (PEARL's own SAC learner from random weights, one update per env
-  step) with the same 40 episodes. Reward scale 100: with exp(-d) rewards in [0, 1] oyster's 5
-  collapses the context posterior to the prior (measured, docs/fidelity.md). The critic bootstraps
+  step) with the same 40 episodes. The reward scale and the KL weight set how much the context may
+  carry: with exp(-d) rewards in [0, 1] oyster's scale 5 collapses the posterior to the prior
+  (measured, docs/fidelity.md), so three balances are run - scale 100 with oyster's KL weight 0.1,
+  scale 100 with weight 1.0, scale 20 with weight 0.1. The critic bootstraps
   through success terminations (oyster's goal tasks never terminate; with a dense reward a terminal
   goal would be avoided).
 domain: maze
@@ -42,6 +44,12 @@ methods:
   - name: pearl
     method: pearl
     args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64, --set, reward_scale=100]
+  - name: pearl-kl1
+    method: pearl
+    args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64, --set, reward_scale=100, --set, kl_weight=1.0]
+  - name: pearl-s20
+    method: pearl
+    args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64, --set, reward_scale=20]
   - name: sac-scratch
     method: pearl-sac
     args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64, --set, reward_scale=100]
