@@ -9,7 +9,8 @@ description: >-
   step) with the same 40 episodes. The reward scale and the KL weight set how much the context may
   carry: with exp(-d) rewards in [0, 1] oyster's scale 5 collapses the posterior to the prior
   (measured, docs/fidelity.md), so three balances are run - scale 100 with oyster's KL weight 0.1,
-  scale 100 with weight 1.0, scale 20 with weight 0.1. The critic bootstraps
+  scale 100 with weight 1.0, scale 20 with weight 0.1 - and the last for 150 epochs of 1000
+  updates (150,000 updates, oyster's ratio of updates to env steps). The critic bootstraps
   through success terminations (oyster's goal tasks never terminate; with a dense reward a terminal
   goal would be avoided).
 domain: maze
@@ -50,6 +51,9 @@ methods:
   - name: pearl-s20
     method: pearl
     args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64, --set, reward_scale=20]
+  - name: pearl-s20-long
+    method: pearl
+    args: [--epochs, "150", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64, --set, reward_scale=20, --set, updates_per_epoch=1000]
   - name: sac-scratch
     method: pearl-sac
     args: [--epochs, "200", --set, max_episode_steps=0, --set, bootstrap_terminal=true, --set, batch_size=64, --set, reward_scale=100]
