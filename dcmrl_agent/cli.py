@@ -88,6 +88,10 @@ def _meta_args(p: argparse.ArgumentParser, switches: bool) -> None:
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
     p.add_argument("--epochs", type=positive_int, default=None, help="meta-training epochs (default: the preset's; more than a finished run's, with --resume, continues it)")
     p.add_argument("--stop-after", type=positive_int, default=None, help="stop (with a checkpoint) after this many epochs in total")
+    p.add_argument(
+        "--env-workers", type=positive_int, default=1,
+        help="step the envs in this many worker processes (same episodes; worth it for the kitchen's physics, not the maze; default 1)",
+    )  # fmt: skip
     if switches:
         p.add_argument("--no-contrastive", action="store_true", help="no contrastive task-context loss")
         p.add_argument("--no-gqvae", action="store_true", help="no GQ-VAE on contexts and skills")
@@ -392,6 +396,7 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
     result = meta_train(
         config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,
         max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset, tensorboard=args.tensorboard,
+        env_workers=args.env_workers,
     )  # fmt: skip
     row = result.last_row or _last_progress_row(result.out_dir)  # a finished run resumed: nothing ran now
     already = "" if result.last_row else "already finished, "

@@ -68,6 +68,7 @@ A run directory holds ``config.json``, ``progress.csv`` (one row per epoch) and 
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -75,6 +76,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -90,7 +92,7 @@ from dcmrl_agent.common.checkpoint import (
     start_run,
     torch_rng_state,
 )
-from dcmrl_agent.common.collect import EpisodeResult, collect_episodes
+from dcmrl_agent.common.collect import EnvPool, EpisodeResult, collect_episodes
 from dcmrl_agent.common.config import ConfigError, to_dict
 from dcmrl_agent.common.envs import check_skills_domain, domain_of_env, make_env
 from dcmrl_agent.common.nets import (
@@ -186,6 +188,7 @@ def meta_train(
     progress_bar: bool = True,
     preset: Optional[str] = None,
     tensorboard: Optional[str] = None,
+    env_workers: int = 1,
 ) -> MetaTrainResult:
     """Meta-train on the tasks of ``env_id``; write ``config.json``, ``progress.csv``, ``checkpoint.pt`` under ``out_dir``.
 
@@ -203,6 +206,9 @@ def meta_train(
         preset: the preset name ``config`` came from, recorded in ``config.json`` (meta-testing
             uses the same preset by default).
         tensorboard: also write the logged rows as TensorBoard scalars to this directory.
+        env_workers: step the lockstep envs in this many worker processes
+            (:class:`~dcmrl_agent.common.collect.EnvPool`; the same episodes, only the physics runs
+            in parallel): worth it for the kitchen (about 2 ms a step), not the maze. 1 = in this process.
 
     Raises:
         FileExistsError: ``out_dir`` holds a run and ``resume`` is False.
@@ -214,6 +220,8 @@ def meta_train(
     check_seed(seed)
     if max_epochs is not None and max_epochs < 1:
         raise ConfigError(f"--stop-after must be >= 1, got {max_epochs}")
+    if env_workers < 1:
+        raise ConfigError(f"--env-workers must be >= 1, got {env_workers}")
     dev = resolve_device(device)
     domain_of_env(env_id)
     if config.domain != domain_of_env(env_id):
@@ -236,7 +244,12 @@ def meta_train(
     record = run_record(config, env_id, skills_dir, seed, task_ids, preset)
     start_run(out_dir, record, has_run, may_differ=("config.epochs",))  # a finished run continues to more epochs
     per_epoch = config.prior_episodes + config.posterior_episodes
-    envs = [make_env(env_id, config.max_episode_steps) for _ in range(n_tasks * max(per_epoch, config.warmup_episodes, 1))]
+    n_envs = n_tasks * max(per_epoch, config.warmup_episodes, 1)
+    envs: list[gym.Env] | EnvPool
+    if env_workers > 1:
+        envs = EnvPool([functools.partial(make_env, env_id, config.max_episode_steps)] * n_envs, workers=env_workers)
+    else:
+        envs = [make_env(env_id, config.max_episode_steps) for _ in range(n_envs)]
 
     # ---- model, optimiser, buffers, generators (all from the seed)
     gen = torch.Generator().manual_seed(seed)
@@ -434,8 +447,11 @@ def meta_train(
     finally:
         bar.close()
         progress.close()
-        for env in envs:
-            env.close()
+        if isinstance(envs, EnvPool):
+            envs.close()
+        else:
+            for env in envs:
+                env.close()
     return MetaTrainResult(out_dir=out_dir, epoch=epoch, total_epochs=config.epochs, last_row=last_row)
 
 

@@ -7,6 +7,7 @@ import functools
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 
 import dcmrl_envs  # noqa: F401
@@ -61,3 +62,24 @@ def test_env_pool_gives_the_same_episodes_as_the_lockstep_collector():
     for a, b in zip(serial3, again):  # a view of the first envs: the same as those envs alone
         np.testing.assert_array_equal(a.obs, b.obs)
         np.testing.assert_array_equal(a.skills, b.skills)
+
+
+@pytest.mark.slow
+def test_meta_training_with_env_workers_runs_the_same_epochs(tmp_path, untrained_skills):
+    """``meta_train(env_workers=2)`` steps the envs in worker processes and logs what one process logs."""
+    import csv
+    import dataclasses
+
+    from dcmrl_agent.meta.config import meta_preset
+    from dcmrl_agent.meta.train import meta_train
+
+    skills = untrained_skills(tmp_path / "skills")
+    cfg = dataclasses.replace(meta_preset("smoke"), epochs=1, warmup_encoder_transitions=1, warmup_ac_transitions=1)
+    rows = {}
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        meta_train(cfg, "DCMRLMaze-train10-v0", skills, out, device="cpu", progress_bar=False, env_workers=workers)
+        with open(out / "progress.csv") as f:
+            rows[workers] = [{k: v for k, v in r.items() if k != "time_s"} for r in csv.DictReader(f)]
+    assert len(rows[1]) == 1 and rows[1][-1]["env_steps"] != "0"
+    assert rows[2] == rows[1]
