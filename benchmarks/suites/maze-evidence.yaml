@@ -17,7 +17,7 @@ methods:
   - {name: dcmrl, method: dcmrl, args: [--epochs, "100"]}
   - {name: simpl, method: simpl, args: [--epochs, "100"]}
   # the control for DCMRL's one extra setting: SiMPL with the critic on the executed (clipped) skill
-  - {name: simpl-clip, method: simpl, args: [--epochs, "100", --critic-clips-skills], seeds: [0]}
+  - {name: simpl-clip, method: simpl, args: [--epochs, "100", --critic-clips-skills], seeds: [0, 1, 2]}
   - spirl
   - {name: sac, method: sac, tasks: [0, 1, 2], seeds: [0]}
   # the paper's other baselines, one seed (MTRL and PEARL on the 10 tasks; PEARL-ft, which fine-tunes
