@@ -153,10 +153,12 @@ def _skill_paper(domain: str) -> SkillConfig:
 
 
 def _skill_quick(domain: str) -> SkillConfig:
-    # kitchen: 80 epochs (16k steps): measured, prior-driven skills complete 0.60 subtasks per 280-step
-    # episode against 0.23 after 20 epochs (40 episodes each); the maze's 20 already cover the maze
+    # kitchen: 240 epochs (48k steps, about 36 min of one shared core). Measured on the default
+    # 600-episode dataset (`dcmrl evaluate skills`, 100 episodes x 280 steps, seed 1): prior-driven
+    # skills complete 1.58 subtasks per episode, every subtask in 8-39% of episodes, against 1.12
+    # and 3-42% after 80 epochs (16k steps; microwave 23% against 3%); the maze's 20 cover the maze
     return dataclasses.replace(
-        _skill_paper(domain), epochs=20.0 if domain == "maze" else 80.0, steps_per_epoch=200, eval_every=200,
+        _skill_paper(domain), epochs=20.0 if domain == "maze" else 240.0, steps_per_epoch=200, eval_every=200,
         val_chunks=1024, checkpoint_every=1000,
     )
 
