@@ -229,7 +229,7 @@ def meta_train(
     ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     has_run = refuse_existing_run(out_dir, resume)
 
-    # ---- skills (frozen) and envs: one env per task, all stepping together
+    # ---- skills (frozen)
     skills, skill_cfg = load_skill_model(skills_dir, dev)
     check_skills_domain(skill_cfg.domain, env_id, skills_dir)
     probe = make_env(env_id, config.max_episode_steps)
@@ -243,13 +243,6 @@ def meta_train(
     check_feasible(config, n_tasks, math.ceil(limit / skill_cfg.horizon))
     record = run_record(config, env_id, skills_dir, seed, task_ids, preset)
     start_run(out_dir, record, has_run, may_differ=("config.epochs",))  # a finished run continues to more epochs
-    per_epoch = config.prior_episodes + config.posterior_episodes
-    n_envs = n_tasks * max(per_epoch, config.warmup_episodes, 1)
-    envs: list[gym.Env] | EnvPool
-    if env_workers > 1:
-        envs = EnvPool([functools.partial(make_env, env_id, config.max_episode_steps)] * n_envs, workers=env_workers)
-    else:
-        envs = [make_env(env_id, config.max_episode_steps) for _ in range(n_envs)]
 
     # ---- model, optimiser, buffers, generators (all from the seed)
     gen = torch.Generator().manual_seed(seed)
@@ -351,6 +344,15 @@ def meta_train(
 
     from tqdm.auto import tqdm
 
+    # ---- envs: one per task and episode of an epoch, all stepping together; made last, just before
+    #      the try that closes them (an EnvPool's worker processes must not outlive a failed resume)
+    per_epoch = config.prior_episodes + config.posterior_episodes
+    n_envs = n_tasks * max(per_epoch, config.warmup_episodes, 1)
+    envs: list[gym.Env] | EnvPool
+    if env_workers > 1:
+        envs = EnvPool([functools.partial(make_env, env_id, config.max_episode_steps)] * n_envs, workers=env_workers)
+    else:
+        envs = [make_env(env_id, config.max_episode_steps) for _ in range(n_envs)]
     stop_at = config.epochs if max_epochs is None else min(config.epochs, max_epochs)
     bar = tqdm(total=config.epochs, initial=epoch, disable=not progress_bar, desc=f"meta-train ({config.method})", unit="epoch")
     t_start = time.perf_counter() - elapsed
