@@ -3,7 +3,7 @@ description: >-
   CPU-sized kitchen comparison (quick presets) on 3 target orderings and 1 seed, from the default
   600-episode scripted-expert dataset (the size of the papers' human dataset). Measured on a shared
   2-core CPU: dataset 735 s, skills (240 epochs) about 36 min, SiMPL / DCMRL meta-training 1260 s /
-  1402 s side by side, PEARL 506 s, MTRL 183 s, each trial about 30-110 s.
+  1402 s side by side, PEARL 506 s, MTRL 183 s, trials 15 s (skill-based) to 114 s (SAC).
 domain: kitchen
 preset: quick
 dataset: {episodes: 600, seed: 0}
