@@ -55,6 +55,18 @@ def test_every_shipped_suite_parses():
     assert alignment.meta_train_env == "DCMRLMaze-top-train-v0"
 
 
+def test_kitchen_evidence_reuses_every_kitchen_quick_stage():
+    """kitchen-evidence is kitchen-quick with more seeds: run into kitchen-quick's folder, its seed-0
+    stages (dataset, skills, meta-training, trials) are kitchen-quick's folders, so nothing reruns."""
+    quick = {s.dir for s in plan(load_suite("kitchen-quick"))}
+    evidence = {s.dir for s in plan(load_suite("kitchen-evidence"))}
+    assert quick < evidence
+    new = evidence - quick
+    assert new and all("seed0" not in d for d in new)
+    new_meta = sorted(d.split("/")[1].rsplit("-", 1)[0] for d in new if d.startswith("meta/"))
+    assert new_meta == sorted(f"{m}-seed{s}" for m in ("dcmrl", "mtrl", "pearl", "simpl") for s in (1, 2))
+
+
 @pytest.mark.parametrize(
     "change, field",
     [
