@@ -89,8 +89,9 @@ def _meta_args(p: argparse.ArgumentParser, switches: bool) -> None:
     p.add_argument("--epochs", type=positive_int, default=None, help="meta-training epochs (default: the preset's; more than a finished run's, with --resume, continues it)")
     p.add_argument("--stop-after", type=positive_int, default=None, help="stop (with a checkpoint) after this many epochs in total")
     p.add_argument(
-        "--env-workers", type=positive_int, default=1,
-        help="step the envs in this many worker processes (same episodes; worth it for the kitchen's physics, not the maze; default 1)",
+        "--env-workers", type=positive_int, default=None,
+        help="step the envs in this many worker processes (same episodes; worth it for the kitchen's physics, not the maze; "
+        "default: 2 for the kitchen when --threads allows 2 or more, else 1)",
     )  # fmt: skip
     if switches:
         p.add_argument("--no-contrastive", action="store_true", help="no contrastive task-context loss")

@@ -83,3 +83,20 @@ def test_meta_training_with_env_workers_runs_the_same_epochs(tmp_path, untrained
             rows[workers] = [{k: v for k, v in r.items() if k != "time_s"} for r in csv.DictReader(f)]
     assert len(rows[1]) == 1 and rows[1][-1]["env_steps"] != "0"
     assert rows[2] == rows[1]
+
+
+def test_auto_env_workers_pools_only_the_kitchen_with_two_threads():
+    """No ``--env-workers``: two worker processes for the kitchen when torch may use two threads
+    (a run with the cores to itself), one process otherwise (the runner's one-thread trials, the maze)."""
+    import torch
+
+    from dcmrl_agent.meta.train import auto_env_workers
+
+    old = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        assert auto_env_workers("kitchen") == 2 and auto_env_workers("maze") == 1
+        torch.set_num_threads(1)
+        assert auto_env_workers("kitchen") == 1 and auto_env_workers("maze") == 1
+    finally:
+        torch.set_num_threads(old)
