@@ -164,6 +164,18 @@ def test_dense_reward_is_exp_minus_distance():
         assert not terminated
 
 
+def test_distance_reward_is_minus_distance_and_bad_types_are_named():
+    env = gym.make("DCMRLMaze-target-v0", reward_type="distance")
+    env.reset(seed=0, options={"task_id": 0})
+    goal = env.unwrapped.task.goal
+    for _ in range(20):
+        obs, reward, terminated, _, _ = env.step(np.array([0.3, -0.2], dtype=np.float32))
+        assert reward == pytest.approx(-math.dist(obs[:2], goal), rel=1e-5) and reward < 0
+        assert not terminated
+    with pytest.raises(ValueError, match="reward_type must be one of 'sparse', 'dense', 'distance', got 'linear'"):
+        gym.make("DCMRLMaze-target-v0", reward_type="linear")
+
+
 def test_time_limit_is_2000_steps():
     env = gym.make("DCMRLMaze-target-v0")
     env.reset(seed=0, options={"task_id": 0})

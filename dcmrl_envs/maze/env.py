@@ -38,6 +38,7 @@ from dcmrl_envs.maze.layout import (
 )
 from dcmrl_envs.tasks import MazeTask, TaskFamilyMixin
 
+REWARD_TYPES = ("sparse", "dense", "distance")
 MAX_SPEED = 5.0  # PointEnv clips each velocity component to +-5 before every step
 OBS_SPEED_BOUND = 10.0  # bound of the velocity entries of the observation space
 START_NOISE = 0.1  # U(-0.1, 0.1) on each start coordinate
@@ -70,8 +71,8 @@ class DCMRLMazeEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
     ``goal_observable=True``, ``(6,)`` with the goal appended.
     Action: ``float32 (2,)`` force along x (rows) and y (columns), clipped to ``[-1, 1]``.
     Reward: ``sparse`` gives 1.0 when the position after the step is within ``success_radius`` of
-    the goal (and the episode terminates); ``dense`` gives ``exp(-distance)`` and terminates in the
-    same way. The time limit (2000 steps for the registered ids) comes from ``gym.make``.
+    the goal (and the episode terminates); ``dense`` gives ``exp(-distance)`` and ``distance`` gives
+    ``-distance`` (the reward of PEARL's point-robot tasks), both terminating in the same way. The time limit (2000 steps for the registered ids) comes from ``gym.make``.
 
     Tasks: each reset draws one of :attr:`tasks` from the task generator :attr:`task_np_random`,
     which is separate from the physics' ``np_random`` (start noise) and reseeded by every
@@ -88,7 +89,7 @@ class DCMRLMazeEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
             ``top-target``, ``bottom-target``); ignored if ``goals`` is given.
         goals: custom goals ``[(row, col), ...]`` instead of a family; each must lie in a free cell.
         start: custom start ``(row, col)``; default the paper's ``(10, 10)``.
-        reward_type: ``"sparse"`` (the paper's) or ``"dense"``.
+        reward_type: ``"sparse"`` (the paper's), ``"dense"`` (``exp(-d)``) or ``"distance"`` (``-d``).
         goal_observable: append the goal to the observation (oracle / multi-task use).
         success_radius: distance to the goal that counts as success (the paper's 1.0).
         layout: a custom layout (text of ``#``/``O`` rows or a 0/1 grid, border included).
@@ -143,8 +144,8 @@ class DCMRLMazeEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
             task_seed=task_seed,
             allow_degenerate=allow_degenerate,
         )
-        if reward_type not in ("sparse", "dense"):
-            raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
+        if reward_type not in REWARD_TYPES:
+            raise ValueError(f"reward_type must be one of {', '.join(map(repr, REWARD_TYPES))}, got {reward_type!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
@@ -338,8 +339,10 @@ class DCMRLMazeEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
         success = dist <= self.success_radius
         if self.reward_type == "sparse":
             reward = 1.0 if success else 0.0
-        else:
+        elif self.reward_type == "dense":
             reward = math.exp(-dist)
+        else:
+            reward = -dist
         return self._obs_at(x, y), reward, success, False, self._info(success)
 
     # ------------------------------------------------------------------ rendering
