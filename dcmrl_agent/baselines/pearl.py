@@ -499,7 +499,8 @@ def meta_train_pearl(
     probe.close()
     n_tasks = n_family if config.tasks <= 0 else min(config.tasks, n_family)
     task_ids = list(range(n_tasks))
-    start_run(out_dir, run_record(config, env_id, seed, task_ids, preset, env_kwargs), has_run)
+    # nothing in the loop depends on the number of epochs: a finished run continues to more
+    start_run(out_dir, run_record(config, env_id, seed, task_ids, preset, env_kwargs), has_run, may_differ=("config.epochs",))
     per_batch = max(
         n_tasks * config.initial_episodes,
         min(config.tasks_per_epoch, n_tasks) * max(config.prior_episodes, config.posterior_episodes),

@@ -96,7 +96,8 @@ def add_baseline_parsers(bsub: Any, add_common: Callable[[argparse.ArgumentParse
     m.add_argument("--skills", required=True, help="a pretrain-skills run directory of the same domain")
     for q in (p, m):
         q.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
-        q.add_argument("--epochs", type=positive_int, default=None, help="training epochs (default: the preset's)")
+        more = "; more than a finished run's, with --resume, continues it" if q is p else ""
+        q.add_argument("--epochs", type=positive_int, default=None, help=f"training epochs (default: the preset's{more})")
         q.add_argument(
             "--stop-after", type=positive_int, default=None, help="stop (with a checkpoint) after this many epochs in total"
         )

@@ -96,6 +96,21 @@ def test_smoke_meta_training_and_exact_resume(pearl_run, tmp_path):
         torch.testing.assert_close(a["agent"][key], b["agent"][key], rtol=0, atol=0)
 
 
+def test_a_finished_run_continues_to_more_epochs_as_one_straight_run(pearl_run, tmp_path):
+    """``--resume --epochs 3`` on a finished 2-epoch run is the straight 3-epoch run (no epoch-dependent schedule)."""
+    straight = tmp_path / "straight"
+    assert pearl(straight, "--epochs", "3") == 0
+    assert pearl(pearl_run, "--resume", "--epochs", "3") == 0
+    assert json.loads((pearl_run / "config.json").read_text())["config"]["epochs"] == 3
+
+    def strip(rows):
+        return [{k: v for k, v in r.items() if k != "time_s"} for r in rows]
+
+    assert [r["epoch"] for r in read_csv(pearl_run / "progress.csv")] == ["1", "2", "3"]
+    assert strip(read_csv(pearl_run / "progress.csv")) == strip(read_csv(straight / "progress.csv"))
+    assert pearl(pearl_run, "--resume", "--epochs", "3", "--set", "kl_weight=1.0") == 2  # other settings still refused
+
+
 def test_print_config_and_overrides(tmp_path, capsys):
     assert pearl(tmp_path / "x", "--print-config", "--set", "kl_weight=1.0", "--set", "hidden_sizes=[8]") == 0
     printed = json.loads(capsys.readouterr().out)
