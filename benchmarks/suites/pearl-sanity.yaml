@@ -2,15 +2,16 @@ name: pearl-sanity
 description: >-
   Proof that our PEARL is PEARL, on a task family built like oyster's point robot, where PEARL is
   known to work: an open 7x7 maze, start in the centre (4, 4), reward -distance (the point robot's),
-  80-step episodes (a goal-seeing SAC needs about 55), success within 0.5. PEARL meta-trains on 8
-  goals on a ring of radius 3 around the start (every 45 degrees), then on each of the 8 held-out
-  goals halfway between them (rotated 22.5 degrees) runs 20 conditioning episodes in prior mode and
-  acts with the inferred context, no gradient step. Beside it SAC without meta-training (PEARL's own
-  SAC learner from random weights, one update per env step) with the same 40 episodes. Collection
-  as oyster's: per epoch 5 tasks, each 400 steps in prior mode (5 episodes, a fresh context each:
-  oyster's num_steps_prior) and 400 in posterior mode, 500 updates (oyster's ratio of updates to
-  steps is 2000 to 4000); reward scale 5 (oyster's default). The first design (exp(-d) rewards,
-  one 200-step episode per mode) failed: pearl-sanity-v1.
+  80-step episodes (a goal-seeing SAC needs about 55), success within 0.5. PEARL meta-trains on 24
+  goals on a ring of radius 3 around the start (every 15 degrees, dense as the point robot's goal
+  arc), then on each of 8 held-out goals of the same ring (7.5 degrees off the training goals, 0.39
+  from the nearest) runs 20 conditioning episodes in prior mode and acts with the inferred context,
+  no gradient step. Beside it SAC without meta-training (PEARL's own SAC learner from random
+  weights, one update per env step) with the same 40 episodes. Collection as oyster's: per epoch 5
+  tasks, each 400 steps in prior mode (5 episodes, a fresh context each: oyster's num_steps_prior)
+  and 400 in posterior mode, 500 updates (oyster: 2000 per 4000 steps); reward scale 5 (oyster's
+  default); 200 epochs. Earlier designs failed: pearl-sanity-v1 (exp(-d) rewards, one 200-step
+  episode per mode, 8 training goals) and, in the README, the same family as this with 8 goals.
 domain: maze
 preset: quick
 dataset: {preset: smoke, seed: 0}  # unused: neither method needs skills
@@ -36,13 +37,13 @@ env_kwargs:
   success_radius: 0.5
   max_episode_steps: 80
 meta_env_kwargs:
-  goals: [[1.0, 4.0], [1.88, 6.12], [4.0, 7.0], [6.12, 6.12], [7.0, 4.0], [6.12, 1.88], [4.0, 1.0], [1.88, 1.88]]
+  goals: [[7.0, 4.0], [6.9, 4.78], [6.6, 5.5], [6.12, 6.12], [5.5, 6.6], [4.78, 6.9], [4.0, 7.0], [3.22, 6.9], [2.5, 6.6], [1.88, 6.12], [1.4, 5.5], [1.1, 4.78], [1.0, 4.0], [1.1, 3.22], [1.4, 2.5], [1.88, 1.88], [2.5, 1.4], [3.22, 1.1], [4.0, 1.0], [4.78, 1.1], [5.5, 1.4], [6.12, 1.88], [6.6, 2.5], [6.9, 3.22]]
 target_env_kwargs:
-  goals: [[1.23, 5.15], [2.85, 6.77], [5.15, 6.77], [6.77, 5.15], [6.77, 2.85], [5.15, 1.23], [2.85, 1.23], [1.23, 2.85]]
+  goals: [[6.97, 4.39], [5.83, 6.38], [3.61, 6.97], [1.62, 5.83], [1.03, 3.61], [2.17, 1.62], [4.39, 1.03], [6.38, 2.17]]
 methods:
   - name: pearl
     method: pearl
-    args: [--epochs, "100", --set, max_episode_steps=0, --set, batch_size=64, --set, reward_scale=5, --set, prior_episodes=5, --set, posterior_episodes=5, --set, initial_episodes=5, --set, updates_per_epoch=500]
+    args: [--epochs, "200", --set, max_episode_steps=0, --set, batch_size=64, --set, reward_scale=5, --set, prior_episodes=5, --set, posterior_episodes=5, --set, initial_episodes=5, --set, updates_per_epoch=500]
   - name: sac-scratch
     method: pearl-sac
-    args: [--epochs, "100", --set, max_episode_steps=0, --set, batch_size=64, --set, reward_scale=5, --set, prior_episodes=5, --set, posterior_episodes=5, --set, initial_episodes=5, --set, updates_per_epoch=500]
+    args: [--epochs, "200", --set, max_episode_steps=0, --set, batch_size=64, --set, reward_scale=5, --set, prior_episodes=5, --set, posterior_episodes=5, --set, initial_episodes=5, --set, updates_per_epoch=500]
