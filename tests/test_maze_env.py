@@ -154,24 +154,21 @@ def test_pd_controller_reaches_each_goal_reward_one_and_terminates_there(env_id)
         assert dists[-1] <= 1.0 + 1e-5 and min(dists[:-1]) > 1.0 - 1e-5  # not before
 
 
-def test_dense_reward_is_exp_minus_distance():
-    env = gym.make("DCMRLMaze-target-v0", reward_type="dense")
+@pytest.mark.parametrize(
+    "reward_type, of_distance",
+    [("dense", lambda d: math.exp(-d)), ("distance", lambda d: -d)],  # distance: PEARL's point-robot reward
+)
+def test_dense_rewards_are_functions_of_the_distance(reward_type, of_distance):
+    env = gym.make("DCMRLMaze-target-v0", reward_type=reward_type)
     env.reset(seed=0, options={"task_id": 0})
     goal = env.unwrapped.task.goal
     for _ in range(20):
         obs, reward, terminated, _, _ = env.step(np.array([0.3, -0.2], dtype=np.float32))
-        assert reward == pytest.approx(math.exp(-math.dist(obs[:2], goal)), rel=1e-5)
+        assert reward == pytest.approx(of_distance(math.dist(obs[:2], goal)), rel=1e-5)
         assert not terminated
 
 
-def test_distance_reward_is_minus_distance_and_bad_types_are_named():
-    env = gym.make("DCMRLMaze-target-v0", reward_type="distance")
-    env.reset(seed=0, options={"task_id": 0})
-    goal = env.unwrapped.task.goal
-    for _ in range(20):
-        obs, reward, terminated, _, _ = env.step(np.array([0.3, -0.2], dtype=np.float32))
-        assert reward == pytest.approx(-math.dist(obs[:2], goal), rel=1e-5) and reward < 0
-        assert not terminated
+def test_an_unknown_reward_type_is_named():
     with pytest.raises(ValueError, match="reward_type must be one of 'sparse', 'dense', 'distance', got 'linear'"):
         gym.make("DCMRLMaze-target-v0", reward_type="linear")
 
