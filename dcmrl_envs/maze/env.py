@@ -72,7 +72,8 @@ class DCMRLMazeEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
     Action: ``float32 (2,)`` force along x (rows) and y (columns), clipped to ``[-1, 1]``.
     Reward: ``sparse`` gives 1.0 when the position after the step is within ``success_radius`` of
     the goal (and the episode terminates); ``dense`` gives ``exp(-distance)`` and ``distance`` gives
-    ``-distance`` (the reward of PEARL's point-robot tasks), both terminating in the same way. The time limit (2000 steps for the registered ids) comes from ``gym.make``.
+    ``-distance`` (the reward of PEARL's point-robot tasks), both terminating in the same way. The
+    time limit (2000 steps for the registered ids) comes from ``gym.make``.
 
     Tasks: each reset draws one of :attr:`tasks` from the task generator :attr:`task_np_random`,
     which is separate from the physics' ``np_random`` (start noise) and reseeded by every
