@@ -6,7 +6,7 @@ description: >-
   goals on a ring of radius 3 around the start (every 15 degrees, dense as the point robot's goal
   arc), then on each of 8 held-out goals of the same ring (7.5 degrees off the training goals, 0.39
   from the nearest) runs 20 conditioning episodes in prior mode and acts with the inferred context,
-  no gradient step. Beside it SAC without meta-training (PEARL's own SAC learner from random
+  no gradient step (three trial seeds per goal on the one meta-training). Beside it SAC without meta-training (PEARL's own SAC learner from random
   weights, one update per env step) with the same 40 episodes. Collection as oyster's: per epoch 5
   tasks, each 400 steps in prior mode (5 episodes, a fresh context each: oyster's num_steps_prior)
   and 400 in posterior mode, 500 updates (oyster: 2000 per 4000 steps); reward scale 5 (oyster's
@@ -18,7 +18,8 @@ dataset: {preset: smoke, seed: 0}  # unused: neither method needs skills
 meta_train_env: DCMRLMaze-train10-v0
 target_env: DCMRLMaze-target-v0
 tasks: [0, 1, 2, 3, 4, 5, 6, 7]
-seeds: [0]
+seeds: [0, 1, 2]
+meta_seed: 0  # one meta-training; three trial seeds per held-out goal (conditioning differs)
 episodes: 40
 condition_episodes: 20
 env_kwargs:
