@@ -3,7 +3,7 @@ description: >-
   The project's main maze result. Quick presets; SiMPL and DCMRL meta-trained on the paper's 40-task
   family (3 meta-training seeds, 100 epochs each to fit a 2-core CPU), each adapted to all 10 target
   tasks (20 conditioning + 80 fine-tuning episodes); SPiRL on the 10 tasks x 3 seeds; SAC and PEARL-ft on 3 tasks
-  x 1 seed (the papers put SAC near zero); MTRL and PEARL on the 10 tasks x 1 seed. Stages run seed by seed, so a partial run has whole groups.
+  x 1 seed (the papers put SAC near zero); MTRL and PEARL on the 10 tasks x 3 seeds. Stages run seed by seed, so a partial run has whole groups.
 domain: maze
 preset: quick
 dataset: {preset: quick, seed: 0}
@@ -20,8 +20,8 @@ methods:
   - {name: simpl-clip, method: simpl, args: [--epochs, "100", --critic-clips-skills], seeds: [0, 1, 2]}
   - spirl
   - {name: sac, method: sac, tasks: [0, 1, 2], seeds: [0]}
-  # the paper's other baselines, one seed (MTRL and PEARL on the 10 tasks; PEARL-ft, which fine-tunes
-  # primitive actions as SAC does, on SAC's 3 tasks)
-  - {name: mtrl, method: mtrl, seeds: [0]}
-  - {name: pearl, method: pearl, seeds: [0]}
+  # the paper's other baselines: MTRL and PEARL on the 10 tasks x 3 seeds, as the meta-learners;
+  # PEARL-ft, which fine-tunes primitive actions as SAC does, on SAC's 3 tasks x 1 seed
+  - {name: mtrl, method: mtrl}
+  - {name: pearl, method: pearl}
   - {name: pearl-ft, method: pearl-ft, tasks: [0, 1, 2], seeds: [0]}
