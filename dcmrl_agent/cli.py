@@ -373,7 +373,7 @@ def _baseline_sac(args: argparse.Namespace) -> int:
 def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
     from dcmrl_agent.common.envs import domain_of_env
     from dcmrl_agent.meta.config import meta_preset, simpl_config, with_switches
-    from dcmrl_agent.meta.train import meta_train
+    from dcmrl_agent.meta.train import auto_env_workers, meta_train
 
     config = meta_preset(args.preset, domain_of_env(args.env))
     if simpl:
@@ -397,7 +397,7 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
     result = meta_train(
         config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,
         max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset, tensorboard=args.tensorboard,
-        env_workers=args.env_workers,
+        env_workers=args.env_workers or auto_env_workers(config.domain),
     )  # fmt: skip
     row = result.last_row or _last_progress_row(result.out_dir)  # a finished run resumed: nothing ran now
     already = "" if result.last_row else "already finished, "

@@ -177,7 +177,7 @@ class MetaTrainResult:
 
 # ------------------------------------------------------------------------------------ training loop
 def auto_env_workers(domain: str) -> int:
-    """Worker processes for the lockstep envs when none are asked for: 2 for the kitchen (physics
+    """Worker processes for the lockstep envs when the CLI is not told: 2 for the kitchen (physics
     about 2 ms a step) when torch may use two or more threads, i.e. the run may have two cores,
     else 1. Measured on the 2-core CPU with the machine to itself: a quick kitchen epoch 22.7 s in
     one process, 18.2 s with two (identical progress rows); with both cores already busy the pool
@@ -197,7 +197,7 @@ def meta_train(
     progress_bar: bool = True,
     preset: Optional[str] = None,
     tensorboard: Optional[str] = None,
-    env_workers: Optional[int] = None,
+    env_workers: int = 1,
 ) -> MetaTrainResult:
     """Meta-train on the tasks of ``env_id``; write ``config.json``, ``progress.csv``, ``checkpoint.pt`` under ``out_dir``.
 
@@ -217,9 +217,9 @@ def meta_train(
         tensorboard: also write the logged rows as TensorBoard scalars to this directory.
         env_workers: step the lockstep envs in this many worker processes
             (:class:`~dcmrl_agent.common.collect.EnvPool`; the same episodes, only the physics runs
-            in parallel): worth it for the kitchen (about 2 ms a step), not the maze. 1 = in this process;
-            ``None`` (default) = :func:`auto_env_workers`: 2 for the kitchen when torch may use 2 or
-            more threads (a run with the machine to itself: an epoch 1.25x faster, measured), else 1.
+            in parallel): worth it for the kitchen (about 2 ms a step), not the maze. 1 = in this process
+            (the default here: worker processes are spawned, which a script needs an
+            ``if __name__ == "__main__":`` guard for); the CLI's default is :func:`auto_env_workers`.
 
     Raises:
         FileExistsError: ``out_dir`` holds a run and ``resume`` is False.
@@ -231,8 +231,6 @@ def meta_train(
     check_seed(seed)
     if max_epochs is not None and max_epochs < 1:
         raise ConfigError(f"--stop-after must be >= 1, got {max_epochs}")
-    if env_workers is None:
-        env_workers = auto_env_workers(config.domain)
     if env_workers < 1:
         raise ConfigError(f"--env-workers must be >= 1, got {env_workers}")
     dev = resolve_device(device)

@@ -100,3 +100,34 @@ def test_auto_env_workers_pools_only_the_kitchen_with_two_threads():
         assert auto_env_workers("kitchen") == 1 and auto_env_workers("maze") == 1
     finally:
         torch.set_num_threads(old)
+
+
+@pytest.mark.parametrize(
+    "env, threads, expected",
+    [("DCMRLKitchen-train-v0", "2", 2), ("DCMRLKitchen-train-v0", "1", 1), ("DCMRLMaze-train10-v0", "2", 1)],
+)
+def test_cli_picks_the_env_workers_from_the_domain_and_threads(monkeypatch, tmp_path, env, threads, expected):
+    """``dcmrl meta-train`` without ``--env-workers`` hands ``auto_env_workers`` to ``meta_train``; the
+    library default stays one process (spawned workers need a ``__main__`` guard in a script)."""
+    import inspect
+
+    import torch
+
+    import dcmrl_agent.meta.train as train
+    from dcmrl_agent.cli import main
+
+    assert inspect.signature(train.meta_train).parameters["env_workers"].default == 1
+    seen = {}
+
+    def fake_meta_train(config, env_id, skills, out, **kwargs):
+        seen.update(kwargs)
+        raise KeyboardInterrupt  # stop before anything runs
+
+    monkeypatch.setattr(train, "meta_train", fake_meta_train)
+    old = torch.get_num_threads()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            main(["meta-train", "--env", env, "--skills", str(tmp_path), "--out", str(tmp_path / "o"), "--threads", threads])
+    finally:
+        torch.set_num_threads(old)
+    assert seen["env_workers"] == expected
