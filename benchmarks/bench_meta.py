@@ -21,7 +21,10 @@ package layout of #12. Reported per case: the median updates/s (wall clock) and 
 the paired per-round ratio to the comparison tree (median and quartiles), MFLOP per update
 (``torch.utils.flop_counter.FlopCounterMode``) and the GFLOP/s and % of the matmul peak that rate
 reaches. The peak is a batched matmul of the critic ensemble's widest layer (``n_critics x (T B)
-x hidden x hidden``) timed in every round, in the worker, at the case's thread count.
+x hidden x hidden``) timed in every round, in the worker, at the case's thread count. Also per
+case, from ``torch.profiler`` over a few more updates: the share of the update's self CPU time
+spent in dense matmul kernels (``mm``, ``bmm``, ``addmm``, ...), the bound ``1 / share`` on the
+speed-up of any change that leaves the matmuls as they are, and the largest other ops.
 
 The epoch split (``--epoch``, quick preset, one thread): a real 2-epoch ``meta_train`` run on
 ``DCMRLMaze-train10-v0`` with random quick-sized skills, the pieces timed by wrapping them in this
@@ -150,6 +153,32 @@ def peak_fn(agent: Any, batch: Any):
     return run
 
 
+#: the aten kernels that are dense matrix products (their self CPU time is the update's matmul time)
+MATMUL_OPS = ("aten::mm", "aten::bmm", "aten::addmm", "aten::baddbmm", "aten::addbmm", "aten::addmv", "aten::mv", "aten::dot")
+
+
+def matmul_share(run, steps: int) -> dict[str, Any]:
+    """Share of the update's self CPU time spent in dense matmul kernels, from ``torch.profiler`` over ``steps`` updates.
+
+    ``1 / share`` bounds the speed-up that any change of the non-matmul work can give while the
+    matmuls run as they do (it is reached only if everything else took no time); the profiler's own
+    per-op overhead counts as non-matmul time, so the share is a slight underestimate.
+    """
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        run(steps)
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    by_op = {e.key: e.self_cpu_time_total for e in events}
+    mm = sum(by_op.get(k, 0.0) for k in MATMUL_OPS)
+    top = sorted(((k, v) for k, v in by_op.items() if k not in MATMUL_OPS), key=lambda kv: -kv[1])[:8]
+    return {
+        "matmul_share": mm / total if total else float("nan"),
+        "top_other_ops_share": {k: v / total for k, v in top},
+    }
+
+
 def worker(preset: str, threads: int, steps: int, rounds: int, warmup: int) -> dict[str, Any]:
     """Time ``rounds`` x ``steps`` updates of ``preset`` at ``threads`` threads (one process, one case)."""
     import torch
@@ -168,7 +197,8 @@ def worker(preset: str, threads: int, steps: int, rounds: int, warmup: int) -> d
         rates.append(steps / (time.perf_counter() - t))
         cpu_rates.append(steps / (time.process_time() - c))
         peaks.append(peak(max(3, steps)))
-    return {"rates": rates, "cpu_rates": cpu_rates, "peaks": peaks, "flops": flops, "threads": torch.get_num_threads()}
+    share = matmul_share(run, max(2, steps // 2))
+    return {"rates": rates, "cpu_rates": cpu_rates, "peaks": peaks, "flops": flops, "threads": torch.get_num_threads(), **share}
 
 
 # ------------------------------------------------------------------------------------- epoch split
@@ -402,18 +432,24 @@ def main(argv: Optional[list[str]] = None) -> int:
         peak = [statistics.median(s["peaks"]) for s in rounds]
         flops = rounds[0]["flops"]
         med, pk = statistics.median(rate), statistics.median(peak)
+        # older checkouts' workers may predate the profile
+        shares = [s["matmul_share"] for s in rounds if "matmul_share" in s]
+        share = statistics.median(shares) if shares else float("nan")
         return {
             "updates_per_s_median": med, "updates_per_s_rounds": rate, "updates_per_cpu_s_median": statistics.median(cpu),
             "updates_per_cpu_s_rounds": cpu,
             "ms_per_update": 1e3 / med, "mflop_per_update": flops / 1e6, "gflop_per_s": med * flops / 1e9,
             "matmul_peak_gflop_per_s": pk, "pct_of_peak": 100 * med * flops / 1e9 / pk,
             "pct_of_peak_paired_median": statistics.median(100 * a * flops / 1e9 / b for a, b in zip(rate, peak)),
+            "matmul_share_median": share, "matmul_share_rounds": shares,
+            "speedup_bound_if_non_matmul_free": 1.0 / share if share == share and share > 0 else float("nan"),
+            "top_other_ops_share": rounds[-1].get("top_other_ops_share", {}),
         }  # fmt: skip
 
     result: dict[str, Any] = {"cases": {}, "paired_new_vs_ref": {}}
     for key in cases:
         result["cases"]["/".join(map(str, key))] = summary(key)
-    hdr = f"{'tree':<5} {'preset':<6} {'thr':>3} {'updates/s':>10} {'ms/upd':>8} {'upd/cpu-s':>10} {'MFLOP/upd':>10} {'GFLOP/s':>8} {'peak':>7} {'% peak':>7} {'vs ref (paired wall [quartiles], cpu)':>38}"
+    hdr = f"{'tree':<5} {'preset':<6} {'thr':>3} {'updates/s':>10} {'ms/upd':>8} {'upd/cpu-s':>10} {'MFLOP/upd':>10} {'GFLOP/s':>8} {'peak':>7} {'% peak':>7} {'mm share':>8} {'bound':>6} {'vs ref (paired wall [quartiles], cpu)':>38}"
     print(f"\nmeta-training update (meta_losses + backward + Adam + Polyak) on fixed random data, maze presets, "
           f"median of {args.rounds} rounds; ref = {args.compare_ref or args.compare_tree}")  # fmt: skip
     print(hdr)
@@ -430,7 +466,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         print(
             f"{tree:<5} {p:<6} {th:>3} {s['updates_per_s_median']:>10.2f} {s['ms_per_update']:>8.1f} "
             f"{s['updates_per_cpu_s_median']:>10.2f} {s['mflop_per_update']:>10.1f} {s['gflop_per_s']:>8.1f} "
-            f"{s['matmul_peak_gflop_per_s']:>7.1f} {s['pct_of_peak']:>6.0f}% {paired:>38}"
+            f"{s['matmul_peak_gflop_per_s']:>7.1f} {s['pct_of_peak']:>6.0f}% {100 * s['matmul_share_median']:>7.0f}% "
+            f"{s['speedup_bound_if_non_matmul_free']:>5.2f}x {paired:>38}"
         )
     if not args.no_epoch:
         split = epoch_split(os.path.join(args.out, "epoch_run"))
@@ -465,6 +502,10 @@ def main(argv: Optional[list[str]] = None) -> int:
     print(f"wrote {path}")
     main_case = result["cases"].get("new/quick/1")
     if main_case:
+        others = ", ".join(f"{k} {100 * v:.0f}%" for k, v in list(main_case["top_other_ops_share"].items())[:5])
+        print(f"quick preset, 1 thread: matmul kernels take {100 * main_case['matmul_share_median']:.0f}% of the update's "
+              f"CPU time, so removing all other work could speed it up at most "
+              f"{main_case['speedup_bound_if_non_matmul_free']:.2f}x (largest others: {others})")  # fmt: skip
         print(f"meta update: {main_case['pct_of_peak']:.0f}% of matmul peak (quick preset, 1 thread)")
     return 0
 
