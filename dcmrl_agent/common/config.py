@@ -153,14 +153,20 @@ def _skill_paper(domain: str) -> SkillConfig:
 
 
 def _skill_quick(domain: str) -> SkillConfig:
-    # kitchen: 240 epochs (48k steps, about 36 min of one shared core). Measured on the default
-    # 600-episode dataset (`dcmrl evaluate skills`, 100 episodes x 280 steps, seed 1): prior-driven
-    # skills complete 1.58 subtasks per episode, every subtask in 8-39% of episodes, against 1.12
-    # and 3-42% after 80 epochs (16k steps; microwave 23% against 3%); the maze's 20 cover the maze
+    # kitchen: 240 epochs (48k steps, about 22-36 min of one shared core) and beta 1e-4, measured on
+    # the default 600-episode dataset (`dcmrl evaluate skills`, 300 episodes x 280 steps, seed 2):
+    # prior-driven skills complete every subtask in 10.7-33% of episodes (1.38 per episode); with the
+    # reference's 5e-4 two subtasks stayed under 10% (8.7%, 9.0%; 1.53 per episode), and a higher
+    # beta concentrates the prior on fewer subtasks (5e-3: 5.7-52%, 2e-2: 2.7-65%), a lower one
+    # completes fewer (2.5e-5: 1.22). 80 epochs gave 1.12 per episode; the maze's 20 cover the maze
+    if domain == "maze":
+        return dataclasses.replace(
+            _skill_paper(domain), epochs=20.0, steps_per_epoch=200, eval_every=200, val_chunks=1024, checkpoint_every=1000
+        )
     return dataclasses.replace(
-        _skill_paper(domain), epochs=20.0 if domain == "maze" else 240.0, steps_per_epoch=200, eval_every=200,
-        val_chunks=1024, checkpoint_every=1000,
-    )
+        _skill_paper(domain), beta=1e-4, epochs=240.0, steps_per_epoch=200, eval_every=200, val_chunks=1024,
+        checkpoint_every=1000,
+    )  # fmt: skip
 
 
 def _skill_smoke(domain: str) -> SkillConfig:
