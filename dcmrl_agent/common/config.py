@@ -155,7 +155,8 @@ def _skill_paper(domain: str) -> SkillConfig:
 def _skill_quick(domain: str) -> SkillConfig:
     # kitchen: 240 epochs (48k steps, about 22-36 min of one shared core) and beta 1e-4, measured on
     # the default 600-episode dataset (`dcmrl evaluate skills`, 300 episodes x 280 steps, seed 2):
-    # prior-driven skills complete every subtask in 10.7-33% of episodes (1.38 per episode); with the
+    # prior-driven skills complete every subtask in 10.7-33% of episodes (1.38 per episode; on a fresh
+    # evaluation seed the microwave 9.0%, pooled over 600 episodes 10.0%); with the
     # reference's 5e-4 two subtasks stayed under 10% (8.7%, 9.0%; 1.53 per episode), and a higher
     # beta concentrates the prior on fewer subtasks (5e-3: 5.7-52%, 2e-2: 2.7-65%), a lower one
     # completes fewer (2.5e-5: 1.22). 80 epochs gave 1.12 per episode; the maze's 20 cover the maze

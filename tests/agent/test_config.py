@@ -38,7 +38,8 @@ def test_paper_numbers():
         k = preset(SkillConfig, name, "kitchen")
         assert (k.horizon, k.latent_dim, k.encoder_hidden, k.policy_hidden, k.policy_layers, k.prior_layers) == (10, 10, 128, 128, 6, 7)
     # quick kitchen skills: beta 1e-4, the value of a measured sweep at which prior-driven skills reach
-    # every subtask in >= 10% of episodes (the reference's 5e-4 left two under); the maze keeps 1e-2
+    # every subtask in >= 10% of episodes on the sweep's evaluation seed (the reference's 5e-4 left two
+    # under); the maze keeps 1e-2
     assert preset(SkillConfig, "quick", "kitchen").beta == 1e-4 and preset(SkillConfig, "quick", "maze").beta == 1e-2
     sac = preset(SACConfig, "paper", "maze")
     assert (sac.gamma, sac.tau, sac.lr, sac.n_critics) == (0.99, 0.005, 3e-4, 2)
