@@ -160,13 +160,10 @@ def _skill_quick(domain: str) -> SkillConfig:
     # reference's 5e-4 two subtasks stayed under 10% (8.7%, 9.0%; 1.53 per episode), and a higher
     # beta concentrates the prior on fewer subtasks (5e-3: 5.7-52%, 2e-2: 2.7-65%), a lower one
     # completes fewer (2.5e-5: 1.22). 80 epochs gave 1.12 per episode; the maze's 20 cover the maze
-    if domain == "maze":
-        return dataclasses.replace(
-            _skill_paper(domain), epochs=20.0, steps_per_epoch=200, eval_every=200, val_chunks=1024, checkpoint_every=1000
-        )
+    paper, maze = _skill_paper(domain), domain == "maze"
     return dataclasses.replace(
-        _skill_paper(domain), beta=1e-4, epochs=240.0, steps_per_epoch=200, eval_every=200, val_chunks=1024,
-        checkpoint_every=1000,
+        paper, beta=paper.beta if maze else 1e-4, epochs=20.0 if maze else 240.0, steps_per_epoch=200, eval_every=200,
+        val_chunks=1024, checkpoint_every=1000,
     )  # fmt: skip
 
 
