@@ -442,7 +442,7 @@ def main(argv: Optional[list[str]] = None) -> int:
             "matmul_peak_gflop_per_s": pk, "pct_of_peak": 100 * med * flops / 1e9 / pk,
             "pct_of_peak_paired_median": statistics.median(100 * a * flops / 1e9 / b for a, b in zip(rate, peak)),
             "matmul_share_median": share, "matmul_share_rounds": shares,
-            "speedup_bound_if_non_matmul_free": 1.0 / share if share == share and share > 0 else float("nan"),
+            "speedup_bound_if_non_matmul_free": 1.0 / share if share > 0 else float("nan"),  # NaN > 0 is False
             "top_other_ops_share": rounds[-1].get("top_other_ops_share", {}),
         }  # fmt: skip
 
