@@ -153,16 +153,16 @@ def _skill_paper(domain: str) -> SkillConfig:
 
 
 def _skill_quick(domain: str) -> SkillConfig:
-    # kitchen: 240 epochs (48k steps, about 22-36 min of one shared core) and beta 1e-4, measured on
-    # the default 600-episode dataset (`dcmrl evaluate skills`, 300 episodes x 280 steps, seed 2):
-    # prior-driven skills complete every subtask in 10.7-33% of episodes (1.38 per episode; on a fresh
-    # evaluation seed the microwave 9.0%, pooled over 600 episodes 10.0%); with the
-    # reference's 5e-4 two subtasks stayed under 10% (8.7%, 9.0%; 1.53 per episode), and a higher
-    # beta concentrates the prior on fewer subtasks (5e-3: 5.7-52%, 2e-2: 2.7-65%), a lower one
-    # completes fewer (2.5e-5: 1.22). 80 epochs gave 1.12 per episode; the maze's 20 cover the maze
+    # kitchen: 400 epochs (80k steps, about 45-50 min of one shared core) and beta 1.5e-4, measured on
+    # the default 600-episode dataset (`dcmrl evaluate skills`, 300 episodes x 280 steps; README "The
+    # skills"): prior-driven skills complete every subtask in 11.7-42% of episodes, 1.84 per episode
+    # (seed 5, chosen there; seed 6 confirms). At 240 epochs no beta from 2.5e-5 to 2e-2 kept every
+    # subtask over 10% on a fresh seed (the lowest 4-9%); the posterior replay
+    # (`benchmarks/kitchen_skill_replay.py`) showed the decoder was the limit and improved with the
+    # longer training (2.07 of the demos' 3.95 subtasks, against 1.47 at 240). The maze's 20 cover it.
     paper, maze = _skill_paper(domain), domain == "maze"
     return dataclasses.replace(
-        paper, beta=paper.beta if maze else 1e-4, epochs=20.0 if maze else 240.0, steps_per_epoch=200, eval_every=200,
+        paper, beta=paper.beta if maze else 1.5e-4, epochs=20.0 if maze else 400.0, steps_per_epoch=200, eval_every=200,
         val_chunks=1024, checkpoint_every=1000,
     )  # fmt: skip
 

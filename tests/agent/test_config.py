@@ -37,10 +37,12 @@ def test_paper_numbers():
     for name in ("paper", "quick"):
         k = preset(SkillConfig, name, "kitchen")
         assert (k.horizon, k.latent_dim, k.encoder_hidden, k.policy_hidden, k.policy_layers, k.prior_layers) == (10, 10, 128, 128, 6, 7)
-    # quick kitchen skills: beta 1e-4, the value of a measured sweep at which prior-driven skills reach
-    # every subtask in >= 10% of episodes on the sweep's evaluation seed (the reference's 5e-4 left two
-    # under); the maze keeps 1e-2
-    assert preset(SkillConfig, "quick", "kitchen").beta == 1e-4 and preset(SkillConfig, "quick", "maze").beta == 1e-2
+    # quick kitchen skills: beta 1.5e-4 for 400 epochs, the setting at which prior-driven skills reached
+    # every subtask in >= 10% of episodes on a fresh evaluation seed (the reference's 5e-4, and every
+    # beta tried at 240 epochs, left some under); the maze keeps 1e-2 and 20 epochs
+    quick = preset(SkillConfig, "quick", "kitchen")
+    assert (quick.beta, quick.epochs) == (1.5e-4, 400.0)
+    assert (preset(SkillConfig, "quick", "maze").beta, preset(SkillConfig, "quick", "maze").epochs) == (1e-2, 20.0)
     sac = preset(SACConfig, "paper", "maze")
     assert (sac.gamma, sac.tau, sac.lr, sac.n_critics) == (0.99, 0.005, 3e-4, 2)
 
