@@ -22,6 +22,11 @@ import torch
 GOLDEN = Path(__file__).parent / "golden"
 #: columns that measure wall time, not numbers the seed fixes
 TIME_COLUMNS = {"time_s", "wall_s", "seconds"}
+#: tensors whose gradient is zero in exact arithmetic (softmax ignores a bias added to every key's
+#: logit), so Adam moves them by normalised rounding noise, which differs between CPUs (measured: an
+#: AMD EPYC and an Intel Xeon with AMX agree on every other tensor within 1e-5, on these to 2e-5)
+NOISE_TENSORS = ("k_proj.bias",)
+NOISE_REL_TOL = 1e-3
 
 
 def _write_skills(out: Path) -> str:
@@ -89,14 +94,14 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if k not in TIME_COLUMNS} for row in csv.DictReader(f)]
 
 
-def _close(a: str, b: str) -> bool:
+def _close(a: str, b: str, rel_tol: float = 1e-5) -> bool:
     if a == b:
         return True
     try:
         x, y = float(a), float(b)
     except ValueError:
         return False
-    return (math.isnan(x) and math.isnan(y)) or math.isclose(x, y, rel_tol=1e-5, abs_tol=1e-7)
+    return (math.isnan(x) and math.isnan(y)) or math.isclose(x, y, rel_tol=rel_tol, abs_tol=1e-7)
 
 
 @pytest.mark.slow
@@ -108,7 +113,8 @@ def test_smoke_runs_reproduce_the_stored_numbers(tmp_path, monkeypatch):
         assert len(got) == len(want), name
         assert list(got[0]) == list(want[0]), f"{name}: columns differ"
         for i, (g, w) in enumerate(zip(got, want)):
-            bad = {k: (g[k], w[k]) for k in w if not _close(g[k], w[k])}
+            tol = NOISE_REL_TOL if w.get("tensor", "").endswith(NOISE_TENSORS) else 1e-5
+            bad = {k: (g[k], w[k]) for k in w if not _close(g[k], w[k], tol)}
             assert not bad, f"{name} row {i + 1}: (got, stored) {bad}"
 
 
