@@ -4,7 +4,8 @@ description: >-
   every method meta-trained / trained with seeds 0, 1 and 2 (9 runs per method), so that the
   intervals can tell the methods apart. Its seed-0 stages are kitchen-quick's (same configuration,
   same folders: run it into kitchen-quick's output folder to reuse them). On the 2-core CPU with
-  --workers 2: SPiRL, SiMPL, DCMRL and MTRL x 3 seeds on the quick skills 4873 s; SAC (seeds 1-2,
+  --workers 2: SPiRL, SiMPL, DCMRL and MTRL x 3 seeds on the quick skills of the time (beta 1e-4,
+  240 epochs) 4873 s; SAC (seeds 1-2,
   with the four on the skills before) within 5756 s; PEARL and PEARL-ft seeds 1-2 645 s.
 domain: kitchen
 preset: quick

@@ -2,8 +2,8 @@ name: kitchen-quick
 description: >-
   CPU-sized kitchen comparison (quick presets) on 3 target orderings and 1 seed, from the default
   600-episode scripted-expert dataset (the size of the papers' human dataset). Measured on a shared
-  2-core CPU: dataset 735 s, skills (240 epochs) about 36 min, SiMPL / DCMRL meta-training 1260 s /
-  1402 s side by side, PEARL 506 s, MTRL 183 s, trials 15 s (skill-based) to 114 s (SAC).
+  2-core CPU: dataset 162 s (2 workers), skills (400 epochs) 2850 s, SiMPL / DCMRL meta-training
+  1993 s / 2159 s side by side, PEARL 257 s, MTRL 230 s, trials 13 s (PEARL) to 54 s (SAC).
 domain: kitchen
 preset: quick
 dataset: {episodes: 600, seed: 0}
