@@ -57,8 +57,8 @@ def replay(skills: str, dataset_id: str = DATASET_ID, split: str = "val", limit:
     from dcmrl_agent.common.checkpoint import CheckpointError, load_config_json
     from dcmrl_agent.skills.data import DatasetError, load_episodes, split_episodes
     from dcmrl_agent.skills.model import load_skill_model
-    from dcmrl_envs.datasets.common import episode_rng, open_dataset
-    from dcmrl_envs.datasets.kitchen import _build_env
+    from dcmrl_envs.datasets.common import open_dataset
+    from dcmrl_envs.datasets.kitchen import _build_env, start_episode
     from dcmrl_envs.tasks import KITCHEN_SUBTASKS
 
     try:
@@ -89,12 +89,10 @@ def replay(skills: str, dataset_id: str = DATASET_ID, split: str = "val", limit:
         obs_demo, act_demo = episodes.observations[k], episodes.actions[k]
         meta = next(iter(dataset.storage.get_episode_metadata([index])))
         done_demo = json.loads(meta["any_order_completed"])
-        rng = episode_rng(seed, index)  # the generator's draws, in its order: the task, then the reset seed
-        task_id = int(rng.integers(len(env.tasks)))
-        obs, info = env.reset(seed=int(rng.integers(2**31)), options={"task_id": task_id})
+        _, obs, info = start_episode(seed, env, index)  # the generator's own reset of this episode
         if not np.allclose(obs, obs_demo[0], atol=1e-5):
             raise ReplayError(f"episode {index}: the env reset does not reproduce the recorded first observation")
-        length = len(act_demo)
+        length, terminated = len(act_demo), False
         for t in range(0, length, horizon):
             w = min(t, length - horizon)  # the last, shorter stretch runs the latent of the demo's last whole chunk
             with torch.no_grad():
@@ -103,7 +101,11 @@ def replay(skills: str, dataset_id: str = DATASET_ID, split: str = "val", limit:
                 z = model.encode(o, a)[0]
                 for j in range(t, min(t + horizon, length)):
                     step = act_demo[j] if actions else model.act(torch.as_tensor(obs, dtype=torch.float32)[None], z)[0].numpy()
-                    obs, _, _, _, info = env.step(step)
+                    obs, _, terminated, _, info = env.step(step)
+                    if terminated:  # all four of the episode's ordering credited: the env is done
+                        break
+            if terminated:
+                break
         done_replay = set(info["episode_task_completions"])
         n_completed.append(len(done_replay))
         demo_count.update(set(done_demo))

@@ -83,13 +83,23 @@ def _build_env() -> Any:
     return DCMRLKitchenEnv(tasks=[list(o) for o in dataset_orderings()])
 
 
+def start_episode(seed: int, env: Any, index: int) -> tuple[np.random.Generator, np.ndarray, dict[str, Any]]:
+    """Reset ``env`` as episode ``index`` of a dataset with ``seed`` starts: ``(rng, obs, info)``.
+
+    ``rng`` continues where the reset left it (the expert draws from it next). A replay of a
+    recorded episode calls this to restart it from its own first state.
+    """
+    rng = episode_rng(seed, index)
+    task_id = int(rng.integers(len(env.tasks)))
+    obs, info = env.reset(seed=int(rng.integers(2**31)), options={"task_id": task_id})
+    return rng, obs, info
+
+
 def make_kitchen_episode(cfg: KitchenDatasetConfig, env: Any, index: int) -> Episode:
     """Episode ``index`` of the dataset ``cfg``, run on ``env`` (whose tasks are :func:`dataset_orderings`)."""
     from dcmrl_envs.kitchen.expert import ExpertConfig, KitchenExpert
 
-    rng = episode_rng(cfg.seed, index)
-    task_id = int(rng.integers(len(env.tasks)))
-    obs, info = env.reset(seed=int(rng.integers(2**31)), options={"task_id": task_id})
+    rng, obs, info = start_episode(cfg.seed, env, index)
     ordering = env.task.subtasks
     config = ExpertConfig() if cfg.randomize else ExpertConfig.deterministic()
     expert = KitchenExpert(env, ordering, rng, noise=cfg.action_noise, config=config)
