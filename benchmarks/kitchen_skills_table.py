@@ -14,8 +14,9 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
-SUBTASKS = ("bottom burner", "top burner", "light switch", "slide cabinet", "hinge cabinet", "microwave", "kettle")
+from dcmrl_envs.tasks import KITCHEN_SUBTASKS
 
 
 def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -28,32 +29,27 @@ def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return centre - half, centre + half
 
 
-def load(path: Path) -> list[list[str]]:
-    """The prior-driven episodes of one subtasks.json: the subtasks each completed."""
-    episodes = json.loads(path.read_text())["prior_skills"]["per_episode"]
+def load(path: Path) -> dict[str, Any]:
+    """One subtasks.json, checked to hold prior-driven episodes (``["prior_skills"]["per_episode"]``)."""
+    record = json.loads(path.read_text())
+    episodes = record["prior_skills"]["per_episode"]
     if not isinstance(episodes, list) or not episodes:
         raise ValueError("no prior-driven episodes")
-    return episodes
+    return record
 
 
-def counts(files: list[Path]) -> tuple[int, dict[str, int], int]:
-    """Episodes, per-subtask completions and total completions over the files' prior-driven sets."""
-    episodes, per, total = 0, dict.fromkeys(SUBTASKS, 0), 0
-    for path in files:
-        for done in load(path):
-            episodes += 1
-            total += len(set(done))
-            for name in set(done):
-                per[name] += 1
-    return episodes, per, total
+def row(label: str, records: list[dict[str, Any]]) -> str:
+    """The table row of the records' prior-driven episodes taken together."""
+    from dcmrl_agent.skills.evaluate_kitchen import subtask_stats
 
-
-def row(label: str, files: list[Path]) -> str:
-    n, per, total = counts(files)
-    low = min(SUBTASKS, key=lambda s: per[s])
-    lo, hi = wilson(per[low], n)
-    cells = [f"{100 * per[s] / n:.1f}%" for s in SUBTASKS]
-    return f"| {label} | {n} | {total / n:.2f} | " + " | ".join(cells) + f" | {low} {100 * per[low] / n:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] |"
+    episodes = [done for record in records for done in record["prior_skills"]["per_episode"]]
+    n = len(episodes)
+    stats = subtask_stats(episodes, KITCHEN_SUBTASKS, steps=0)
+    low = min(KITCHEN_SUBTASKS, key=lambda s: stats.per_subtask[s])
+    lo, hi = wilson(round(stats.per_subtask[low] * n), n)
+    cells = [f"{100 * stats.per_subtask[s]:.1f}%" for s in KITCHEN_SUBTASKS]
+    lowest = f"{low} {100 * stats.per_subtask[low]:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]"
+    return f"| {label} | {n} | {stats.mean_completed:.2f} | " + " | ".join(cells) + f" | {lowest} |"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,19 +64,23 @@ def main(argv: list[str] | None = None) -> int:
             print(f"--pool: {spec!r} is not NAME=FILE,FILE", file=sys.stderr)
             return 2
         pools.append((name, [Path(p) for p in paths.split(",")]))
+    records: dict[Path, dict[str, Any]] = {}
     for path in [*args.files, *(p for _, group in pools for p in group)]:
         try:
-            load(path)
+            records[path] = records.get(path) or load(path)
         except (OSError, ValueError, KeyError, TypeError) as err:
             print(f"{path}: not a readable subtasks.json of `dcmrl evaluate skills` ({err})", file=sys.stderr)
             return 2
-    print("| evaluation | episodes | subtasks / episode | " + " | ".join(SUBTASKS) + " | lowest [95% Wilson] |")
-    print("| --- | ---: | ---: | " + " | ".join("---:" for _ in SUBTASKS) + " | ---: |")
-    for path in args.files:
-        seed = json.loads(path.read_text()).get("seed")
-        print(row(f"{path.name} (seed {seed})", [path]))
-    for name, group in pools:
-        print(row(f"{name} (pooled)", group))
+    print("| evaluation | episodes | subtasks / episode | " + " | ".join(KITCHEN_SUBTASKS) + " | lowest [95% Wilson] |")
+    print("| --- | ---: | ---: | " + " | ".join("---:" for _ in KITCHEN_SUBTASKS) + " | ---: |")
+    try:
+        for path in args.files:
+            print(row(f"{path.name} (seed {records[path].get('seed')})", [records[path]]))
+        for name, group in pools:
+            print(row(f"{name} (pooled)", [records[p] for p in group]))
+    except ValueError as err:  # an unknown subtask name in a file
+        print(f"kitchen_skills_table: {err}", file=sys.stderr)
+        return 2
     return 0
 
 
