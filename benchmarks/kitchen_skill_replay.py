@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -55,6 +54,7 @@ def replay(skills: str, dataset_id: str = DATASET_ID, split: str = "val", limit:
     import torch
 
     from dcmrl_agent.common.checkpoint import CheckpointError, load_config_json
+    from dcmrl_agent.common.nets import gaussian_log_prob
     from dcmrl_agent.skills.data import DatasetError, load_episodes, split_episodes
     from dcmrl_agent.skills.model import load_skill_model
     from dcmrl_envs.datasets.common import open_dataset
@@ -84,10 +84,10 @@ def replay(skills: str, dataset_id: str = DATASET_ID, split: str = "val", limit:
     demo_count, replay_count, position_demo, position_replay = Counter(), Counter(), Counter(), Counter()
     first_density: dict[str, list[float]] = defaultdict(list)
     n_completed = []
-    for k in chosen:
+    metadata = dataset.storage.get_episode_metadata([episodes.ids[k] for k in chosen])
+    for k, meta in zip(chosen, metadata):
         index = episodes.ids[k]
         obs_demo, act_demo = episodes.observations[k], episodes.actions[k]
-        meta = next(iter(dataset.storage.get_episode_metadata([index])))
         done_demo = json.loads(meta["any_order_completed"])
         _, obs, info = start_episode(seed, env, index)  # the generator's own reset of this episode
         if not np.allclose(obs, obs_demo[0], atol=1e-5):
@@ -99,6 +99,8 @@ def replay(skills: str, dataset_id: str = DATASET_ID, split: str = "val", limit:
                 o = torch.as_tensor(obs_demo[w : w + horizon][None], dtype=torch.float32)
                 a = torch.as_tensor(act_demo[w : w + horizon][None], dtype=torch.float32)
                 z = model.encode(o, a)[0]
+                if t == 0:
+                    first_z = z  # q's mean of the demo's first chunk (episodes hold at least one chunk)
                 for j in range(t, min(t + horizon, length)):
                     step = act_demo[j] if actions else model.act(torch.as_tensor(obs, dtype=torch.float32)[None], z)[0].numpy()
                     obs, _, terminated, _, info = env.step(step)
@@ -115,12 +117,8 @@ def replay(skills: str, dataset_id: str = DATASET_ID, split: str = "val", limit:
             position_replay[position] += name in done_replay
         if done_demo:
             with torch.no_grad():
-                o = torch.as_tensor(obs_demo[:horizon][None], dtype=torch.float32)
-                a = torch.as_tensor(act_demo[:horizon][None], dtype=torch.float32)
-                mean_q = model.encode(o, a)[0]
-                mean_p, log_std_p = model.prior_dist(o[:, 0])
-                log_p = (-0.5 * ((mean_q - mean_p) / log_std_p.exp()) ** 2 - log_std_p).sum() - 0.5 * config.latent_dim * math.log(2 * math.pi)
-            first_density[done_demo[0]].append(float(log_p))
+                mean_p, log_std_p = model.prior_dist(torch.as_tensor(obs_demo[:1], dtype=torch.float32))
+                first_density[done_demo[0]].append(float(gaussian_log_prob(first_z, mean_p, log_std_p).sum()))
     env.close()
     n = len(chosen)
     return {
