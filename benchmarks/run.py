@@ -178,6 +178,27 @@ def execute(
     }
 
 
+def select_methods(stages: list[Stage], names: Sequence[str]) -> list[Stage]:
+    """The stages of the methods named (by their suite name) and every stage they need, in plan order.
+
+    Raises:
+        ValueError: a name that is no method of the plan, or no name at all.
+    """
+    known = sorted({s.config["name"] for s in stages if "name" in s.config})
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise ValueError(f"unknown method {', '.join(unknown) or '(none given)'}; the suite's methods: {', '.join(known)}")
+    by_key = {s.key: s for s in stages}
+    wanted: set[str] = set()
+    todo = [s.key for s in stages if s.config.get("name") in names]
+    while todo:
+        key = todo.pop()
+        if key not in wanted:
+            wanted.add(key)
+            todo += list(by_key[key].deps)
+    return [s for s in stages if s.key in wanted]
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="python -m benchmarks.run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -191,6 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gpus-per-trial", type=float, default=0.0, help="GPUs per stage, Ray only (default: 0)")
     parser.add_argument("--no-resume", action="store_true", help="delete the output folder first and run everything")
     parser.add_argument("--dry-run", action="store_true", help="list the stages and whether they are done; run nothing")
+    parser.add_argument(
+        "--methods", default=None, metavar="NAME[,NAME...]",
+        help="run only these methods' stages (and what they need); the plan and the report still cover the whole suite "
+        "(e.g. --methods simpl-clip-q,dcmrl-q to finish one pair of a study before the next)",
+    )  # fmt: skip
     parser.add_argument("--report", action="store_true", help="write the report (python -m benchmarks.report) at the end")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
@@ -227,10 +253,17 @@ def _main(argv: Optional[Sequence[str]] = None) -> int:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         print(f"benchmarks.run: error: {args.suite}: {problems[0]}{more}", file=sys.stderr)
         return 2
+    selected = stages
+    if args.methods is not None:
+        try:
+            selected = select_methods(stages, [m for m in args.methods.split(",") if m])
+        except ValueError as err:
+            print(f"benchmarks.run: error: --methods: {err}", file=sys.stderr)
+            return 2
     if args.no_resume and out.exists():
         shutil.rmtree(out)
     if args.dry_run:
-        for s in stages:
+        for s in selected:
             state = "done" if (out / s.dir / DONE).exists() else "failed" if (out / s.dir / FAILED).exists() else "todo"
             print(f"{state:<6} {s.label}")
         return 0
@@ -247,7 +280,7 @@ def _main(argv: Optional[Sequence[str]] = None) -> int:
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill` stops the workers too
     interrupted = True
     try:
-        summary = execute(stages, out, executor, args.workers, threads=threads, progress=not args.no_progress)
+        summary = execute(selected, out, executor, args.workers, threads=threads, progress=not args.no_progress)
         interrupted = False
     finally:
         executor.shutdown(interrupted=interrupted)

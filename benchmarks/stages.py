@@ -116,14 +116,16 @@ def plan(suite: Suite) -> list[Stage]:
             continue
         trainer = "pearl" if method.method in PEARL_METHODS else method.method
         name = "pearl" if method.method in PEARL_METHODS and not method.args else method.name
-        extra = {"env_kwargs": suite.kwargs_of("meta")} if suite.kwargs_of("meta") else {}
+        extra: dict[str, Any] = {"env_kwargs": suite.kwargs_of("meta")} if suite.kwargs_of("meta") else {}
+        if trainer in SKILL_METHODS and suite.skills is not None:
+            extra["skills"] = suite.skills  # shipped skills: no skills stage to wait for
         for seed in suite.meta_seeds(method):
             metas[method.name, seed] = add(
                 "meta", f"{name}-seed{seed}",
                 {"method": trainer, "args": list(method.args), "env": suite.meta_env(method),
                  "preset": suite.preset, "seed": seed,
                  "settings": preset_settings("meta", trainer, suite.preset, suite.domain), **extra},
-                (skills,) if trainer in SKILL_METHODS else (),  # type: ignore[arg-type]
+                (skills,) if trainer in SKILL_METHODS and skills is not None else (),  # type: ignore[arg-type]
             )
     for method in suite.methods:
         for target in suite.targets:
@@ -211,7 +213,7 @@ def stage_command(
 
         return "dcmrl", trial_argv(config, input_dirs, common)
     if kind == "meta":
-        skills = str(Path(input_dirs["skills"]) / RUN)
+        skills = config.get("skills") or str(Path(input_dirs["skills"]) / RUN)
         command = ["baseline", "simpl"] if config["method"] == "simpl" else ["meta-train"]  # SiMPL: every DCMRL addition off
         argv = [*command, "--env", config["env"], "--skills", skills, "--preset", config["preset"], *common]
         return "dcmrl", argv + list(config["args"])

@@ -38,7 +38,7 @@ def meta_argv(config: dict[str, Any], input_dirs: dict[str, str], common: list[s
     """``dcmrl baseline pearl`` / ``baseline mtrl`` for a meta stage."""
     argv = ["baseline", config["method"], "--env", config["env"], "--preset", config["preset"], *common]
     if config["method"] == "mtrl":
-        argv += ["--skills", str(Path(input_dirs["skills"]) / RUN)]
+        argv += ["--skills", config.get("skills") or str(Path(input_dirs["skills"]) / RUN)]
     return argv + _env_kwargs(config) + list(config["args"])
 
 

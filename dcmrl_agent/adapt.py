@@ -4,8 +4,8 @@
    policy in *prior mode* (a fresh context ``c ~ N(0, I)`` per episode, as the prior-mode episodes
    that filled the encoder buffers during meta-training), all run in lockstep by
    :func:`~dcmrl_agent.common.collect.collect_episodes`.
-2. **Task inference.** The encoder reads (up to ``posterior_transitions`` of) the conditioning
-   transitions; the context is the mean of its (quantised, with a context GQ-VAE) Gaussian.
+2. **Task inference.** The encoder reads the conditioning transitions (all of them, or at most
+   ``context_transitions``); the context is the mean of its (quantised, with a context GQ-VAE) Gaussian.
 3. **Fine-tuning.** With the context fixed, the high-level policy ``pi(z | s, c)``, its Q-functions
    and, with GQ-VAEs, the skill codebook (and its decoder) are trained by KL-regularised SAC toward
    the skill prior (target KL 0.1 maze, 2 kitchen) on a replay buffer that starts with the
@@ -78,6 +78,12 @@ class AdaptConfig:
     condition_episodes: int = 20
     #: fine-tuning episodes after conditioning
     episodes: int = 500
+    #: conditioning transitions the encoder reads for the context: 0 = all of them (the code's
+    #: fine-tuning script); N = a time-ordered random N of them when there are more. Earlier versions
+    #: read at most the meta-training's ``posterior_transitions`` (256 in the quick preset): of the
+    #: ~3000 transitions of 20 maze episodes, with one rewarded transition per successful episode,
+    #: such a subset most often held none, and the context could not say where the goal is
+    context_transitions: int = 0
     #: cap on low-level steps per episode (0 = the env's own limit)
     max_episode_steps: int = 0
     #: KL(pi || prior) the learnable coefficient steers toward (the code: 1 maze, 5 kitchen; the
@@ -147,10 +153,13 @@ class AdaptResult:
 
 @torch.no_grad()
 def infer_context(agent: MetaAgent, episodes: list[EpisodeResult], max_transitions: int, generator: torch.Generator) -> torch.Tensor:
-    """The context ``(ctx,)`` of a task from its episodes: the mean of the (quantised) encoder Gaussian."""
+    """The context ``(ctx,)`` of a task from its episodes: the mean of the (quantised) encoder Gaussian.
+
+    ``max_transitions`` > 0 caps the transitions read (a time-ordered random subset); 0 reads them all.
+    """
     feats = torch.cat([episode_features(e) for e in episodes if e.high_level_steps > 0])
     dev = next(agent.parameters()).device
-    if feats.shape[0] > max_transitions:
+    if 0 < max_transitions < feats.shape[0]:
         idx = torch.randperm(feats.shape[0], generator=generator)[:max_transitions]
         feats = feats[idx.sort().values]
     _, _, mean, _ = agent.context_dist(feats[None].to(dev))
@@ -259,7 +268,7 @@ def adapt(
     if state is not None:
         context = state["context"].to(dev)
     elif cond and sum(e.high_level_steps for e in cond) > 0:
-        context = infer_context(agent, cond, meta_cfg.posterior_transitions, gen)
+        context = infer_context(agent, cond, config.context_transitions, gen)
     else:
         context = torch.zeros(meta_cfg.context_dim, device=dev)
     atomic_write_bytes(os.path.join(out_dir, "context.json"), (json.dumps({"context": context.tolist()}) + "\n").encode())

@@ -89,6 +89,11 @@ def _meta_args(p: argparse.ArgumentParser, switches: bool) -> None:
     p.add_argument("--epochs", type=positive_int, default=None, help="meta-training epochs (default: the preset's; more than a finished run's, with --resume, continues it)")
     p.add_argument("--stop-after", type=positive_int, default=None, help="stop (with a checkpoint) after this many epochs in total")
     p.add_argument(
+        "--set", action="append", default=None, metavar="KEY=VALUE",
+        help="override one MetaConfig field after the preset and the switches, value as JSON (repeatable), "
+        "e.g. --set posterior_transitions=1024 --set updates_per_epoch=200; --print-config lists the fields",
+    )  # fmt: skip
+    p.add_argument(
         "--env-workers", type=positive_int, default=None,
         help="step the envs in this many worker processes (same episodes; worth it for the kitchen's physics, not the maze; "
         "default: 2 for the kitchen when --threads allows 2 or more, else 1)",
@@ -371,6 +376,7 @@ def _baseline_sac(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------- meta-train, simpl, adapt
 def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
+    from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
     from dcmrl_agent.meta.config import meta_preset, simpl_config, with_switches
     from dcmrl_agent.meta.train import auto_env_workers, meta_train
@@ -392,6 +398,7 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
             contrastive_sampler=args.contrastive_sampler,
             critic_clips_skills=False if args.raw_critic_skills else None,
         )
+    config = apply_overrides(config, args.set)
     if args.print_config:
         return _print_config(config, args.preset)
     result = meta_train(

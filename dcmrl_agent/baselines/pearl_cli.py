@@ -16,7 +16,7 @@ import os
 from collections.abc import Callable
 from typing import Any, Optional
 
-from dcmrl_agent.common.config import ConfigError, to_dict
+from dcmrl_agent.common.config import ConfigError, apply_overrides, to_dict
 from dcmrl_envs.argtypes import positive_int
 
 
@@ -35,24 +35,6 @@ def _env_kwargs(text: Optional[str]) -> Optional[dict[str, Any]]:
 def _print(config: Any) -> int:
     print(json.dumps(to_dict(config), indent=2))
     return 0
-
-
-def apply_overrides(config: Any, items: Optional[list[str]]) -> Any:
-    """``config`` with ``--set KEY=VALUE`` overrides (values read as JSON, else as strings), type-checked."""
-    from dcmrl_agent.common.config import from_dict
-
-    if not items:
-        return config
-    data = to_dict(config)
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or key not in data:
-            raise ConfigError(f"--set expects KEY=VALUE with KEY one of {', '.join(data)}; got {item!r}")
-        try:
-            data[key] = json.loads(text)
-        except json.JSONDecodeError:
-            data[key] = text
-    return from_dict(type(config), data, where="--set")
 
 
 def add_adapt_options(a: argparse.ArgumentParser) -> None:

@@ -17,9 +17,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any, Literal, TypeVar, Union
+from typing import Any, Literal, Optional, TypeVar, Union
 
 DOMAINS: tuple[str, ...] = ("maze", "kitchen")
 PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")
@@ -374,3 +374,19 @@ def load_config(cls: type[_C], path: str | os.PathLike[str]) -> _C:
         else:
             merged[key] = value
     return from_dict(cls, merged, where=path)
+
+
+def apply_overrides(config: _C, items: Optional[Sequence[str]]) -> _C:
+    """``config`` with ``--set KEY=VALUE`` overrides (values read as JSON, else as strings), type-checked."""
+    if not items:
+        return config
+    data = to_dict(config)
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or key not in data:
+            raise ConfigError(f"--set expects KEY=VALUE with KEY one of {', '.join(data)}; got {item!r}")
+        try:
+            data[key] = json.loads(text)
+        except json.JSONDecodeError:
+            data[key] = text
+    return from_dict(type(config), data, where="--set")

@@ -104,6 +104,9 @@ class MetaConfig:
     reuse_rate: float = 256.0
     #: write a checkpoint every this many epochs (and at the end)
     checkpoint_every: int = 10
+    #: the context probe after every epoch (:mod:`dcmrl_agent.meta.diagnostics`): this many
+    #: posterior-mode sets per task make its centroid and as many are held back; 0 = no probe
+    probe_sets: int = 2
     # ---- DCMRL: contrastive task contexts
     contrastive: bool = True
     #: weight of the triplet loss (the code: 0.1 in both domains; the paper: 1e-4 maze, 1e-1 kitchen)

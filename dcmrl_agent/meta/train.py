@@ -62,8 +62,15 @@ Choices of this implementation (the paper leaves them open; see also :class:`Met
 * posterior contexts for an epoch's posterior-mode episodes come from the encoder buffer as it was
   before the epoch's prior-mode episodes (they are collected in the same lockstep batch).
 
-A run directory holds ``config.json``, ``progress.csv`` (one row per epoch) and ``checkpoint.pt``
-(model, optimiser, every buffer, both random generators); ``resume=True`` continues exactly.
+Every epoch's row of ``progress.csv`` also says whether the context carries the task
+(:mod:`dcmrl_agent.meta.diagnostics`): posterior- and prior-mode success side by side, the share of
+posterior sets holding a rewarded transition (``diag/rewarded_sets``), a nearest-centroid probe of
+the posterior means (``diag/probe_accuracy``, chance = 1 / tasks) and the encoder's KL to N(0, I)
+(``diag/encoder_kl_*``; per task in ``encoder_kl.csv``); ``cpu_s`` is the run's process CPU time.
+
+A run directory holds ``config.json``, ``progress.csv`` (one row per epoch), ``encoder_kl.csv`` and
+``checkpoint.pt`` (model, optimiser, every buffer, both random generators); ``resume=True``
+continues exactly.
 """
 
 from __future__ import annotations
@@ -104,6 +111,7 @@ from dcmrl_agent.meta.agent import MetaAgent
 from dcmrl_agent.meta.buffers import TaskBuffers
 from dcmrl_agent.meta.config import STAGE, MetaConfig, check_feasible
 from dcmrl_agent.meta.contrastive import TwoStageSampler, sample_code_sets
+from dcmrl_agent.meta.diagnostics import DIAGNOSTIC_FIELDS, context_probe, probe_generator, reward_column, rewarded_share
 from dcmrl_agent.meta.losses import UpdateBatch, meta_losses
 from dcmrl_agent.pretrained import run_dir_label
 from dcmrl_agent.skills.model import load_skill_model
@@ -118,13 +126,14 @@ def progress_fields(config: MetaConfig) -> list[str]:
         "kl/policy_prior", "kl/policy_post", "kl/encoder_prior", "kl/encoder_post",
         "coef/enc_prior", "coef/enc_post", "coef/policy_prior", "coef/policy_post",
     ]  # fmt: skip
+    fields_ += [f for f in DIAGNOSTIC_FIELDS if config.probe_sets > 0 or f == "diag/rewarded_sets"]
     if config.contrastive:
         fields_.append("loss/contrastive")
     for part, on in (("context", config.has_context_gq), ("skill", config.has_skill_gq)):
         if on:
             fields_ += [f"loss/{part}_gq_{k}" for k in ("commitment", "codebook", "reconstruction", "total")]
             fields_ += [f"{part}_codes_used", f"{part}_usage_fraction", f"{part}_perplexity"]
-    fields_.append("time_s")
+    fields_ += ["time_s", "cpu_s"]
     return fields_
 
 
@@ -262,7 +271,7 @@ def meta_train(
     buffers = TaskBuffers(n_tasks, skill_cfg.obs_dim, skill_cfg.latent_dim, config, dev, prior=agent.prior)
     rng = np.random.default_rng(seed)
     epoch = env_steps = episodes = updates = 0
-    elapsed = 0.0
+    elapsed = cpu_elapsed = 0.0  # wall and process CPU seconds of the run so far (over resumes)
     gq_initialised = warmed_up = False
     if has_run and os.path.exists(ckpt_path):
         state = load_checkpoint(ckpt_path, ["agent", "optimizer", "buffers", "epoch", "numpy_rng", "torch_rng"], map_location=dev)
@@ -273,11 +282,19 @@ def meta_train(
         set_torch_rng_state(gen, state["torch_rng"])
         epoch, env_steps, episodes, updates = (int(state[k]) for k in ("epoch", "env_steps", "episodes", "updates"))
         elapsed, gq_initialised = float(state["elapsed"]), bool(state["gq_initialised"])
+        cpu_elapsed = float(state.get("cpu_elapsed", elapsed))  # older checkpoints: their wall time
         warmed_up = True  # checkpoints are written after epochs, so after the warm-up
     progress = CSVLog(
         os.path.join(out_dir, "progress.csv"), progress_fields(config), truncate_after=epoch if epoch else -1, key="epoch",
         tensorboard=tensorboard,
     )
+    # the probe's per-task encoder KL, one column per task (progress.csv has their min / mean / max)
+    kl_log = (
+        CSVLog(os.path.join(out_dir, "encoder_kl.csv"), ["epoch", *(f"task_{k}" for k in task_ids)],
+               truncate_after=epoch if epoch else -1, key="epoch")
+        if config.probe_sets > 0 else None
+    )  # fmt: skip
+    reward_col = reward_column(skill_cfg.obs_dim, skill_cfg.latent_dim)
 
     def checkpoint() -> None:
         save_checkpoint(
@@ -293,6 +310,7 @@ def meta_train(
                 "numpy_rng": numpy_rng_state(rng),
                 "torch_rng": torch_rng_state(gen),
                 "elapsed": elapsed,
+                "cpu_elapsed": cpu_elapsed,
                 "gq_initialised": gq_initialised,
             },
         )
@@ -367,6 +385,7 @@ def meta_train(
     stop_at = config.epochs if max_epochs is None else min(config.epochs, max_epochs)
     bar = tqdm(total=config.epochs, initial=epoch, disable=not progress_bar, desc=f"meta-train ({config.method})", unit="epoch")
     t_start = time.perf_counter() - elapsed
+    cpu_start = time.process_time() - cpu_elapsed
     last_row: dict[str, Any] = {}
     try:
         # ---- warm-up (the code's): prior-mode episodes until every encoder buffer holds
@@ -416,6 +435,7 @@ def meta_train(
                     _restart_codes(agent, batch, None, None, gen, initial=True)
                     gq_initialised = True
                 stats = meta_losses(agent, batch, gen)
+                stats["diag/rewarded_sets"] = rewarded_share(batch.post_sets, reward_col)
                 optimizer.zero_grad(set_to_none=True)
                 stats.pop("total").backward()
                 optimizer.step()
@@ -437,15 +457,24 @@ def meta_train(
                 vals = [float(getattr(ep, attr)) for _, m, ep in results if mode is None or m == mode]
                 return float(np.mean(vals)) if vals else float("nan")
 
+            probe: dict[str, Any] = {}
+            if config.probe_sets > 0:
+                agent.eval()
+                probe = context_probe(agent, buffers, task_ids, config.posterior_transitions, config.probe_sets,
+                                      probe_generator(seed, epoch))  # fmt: skip
+                assert kl_log is not None
+                kl_log.write({"epoch": epoch, **{f"task_{k}": v for k, v in zip(task_ids, probe.pop("per_task_kl"))}})
             main_mode = "post" if config.posterior_episodes > 0 else "prior"
-            elapsed = time.perf_counter() - t_start
+            elapsed, cpu_elapsed = time.perf_counter() - t_start, time.process_time() - cpu_start
             row: dict[str, Any] = {
                 "epoch": epoch, "env_steps": env_steps, "episodes": episodes, "updates": updates,
                 "train_return": mean_of(main_mode, "ret"), "train_success": mean_of(main_mode, "success"),
                 "prior_return": mean_of("prior", "ret"), "prior_success": mean_of("prior", "success"),
                 "posterior_return": mean_of("post", "ret"), "posterior_success": mean_of("post", "success"),
                 **{k: float(v) / n_updates for k, v in sums.items()},
+                **probe,
                 "time_s": round(elapsed, 3),
+                "cpu_s": round(cpu_elapsed, 3),
             }  # fmt: skip
             if config.has_context_gq:
                 row.update(_usage(ctx_counts, "context_"))
@@ -460,6 +489,8 @@ def meta_train(
     finally:
         bar.close()
         progress.close()
+        if kl_log is not None:
+            kl_log.close()
         if isinstance(envs, EnvPool):
             envs.close()
         else:

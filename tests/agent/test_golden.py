@@ -21,7 +21,7 @@ import torch
 
 GOLDEN = Path(__file__).parent / "golden"
 #: columns that measure wall time, not numbers the seed fixes
-TIME_COLUMNS = {"time_s", "wall_s", "seconds"}
+TIME_COLUMNS = {"time_s", "cpu_s", "wall_s", "seconds"}
 #: tensors whose gradient is zero in exact arithmetic (softmax ignores a bias added to every key's
 #: logit), so Adam moves them by normalised rounding noise, which differs between CPUs (measured: an
 #: AMD EPYC and an Intel Xeon with AMX agree on every other tensor within 1e-5, on these to 2e-5)

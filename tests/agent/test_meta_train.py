@@ -71,8 +71,10 @@ def test_resume_gives_the_same_next_losses(skills, tmp_path):
     assert len(read_csv(split / "progress.csv")) == 1
     assert meta(skills, split, "--epochs", "3", "--resume") == 0
     a, b = read_csv(full / "progress.csv"), read_csv(split / "progress.csv")
-    drop = {"time_s"}
+    drop = {"time_s", "cpu_s"}
     assert [{k: v for k, v in r.items() if k not in drop} for r in a] == [{k: v for k, v in r.items() if k not in drop} for r in b]
+    assert read_csv(full / "encoder_kl.csv") == read_csv(split / "encoder_kl.csv")  # the probe resumes too
+    assert float(b[-1]["cpu_s"]) > float(b[0]["cpu_s"]) > 0  # CPU time adds up over the resume
 
 
 def test_switches_change_what_is_trained(skills, tmp_path):

@@ -1,0 +1,41 @@
+name: maze-scaling
+description: >-
+  The compute study of issue #28: does the inferred context steer with more of the budget spent
+  where SiMPL's reference code spends it, and how much would it need? SiMPL + clip and DCMRL
+  meta-trained on the paper's 40-task family (meta seed 0) at four settings that add compute step by
+  step: the quick preset (posterior sets of 256 from a 2000-transition encoder buffer, 100 updates an
+  epoch, 100 epochs); "sets" (posterior sets of 1024 from a 4000-transition buffer, so that most sets
+  hold a rewarded transition); "sets-x3" (the same with 300 updates an epoch, a reuse rate about 3x
+  the quick preset's); "sets-x3-200ep" (and 200 epochs). Each meta-training records its CPU time
+  (progress.csv cpu_s) and the context diagnostics; each is adapted to the 10 target tasks (20
+  conditioning + 80 fine-tuning episodes, adaptation seed 0). The report is
+  python -m benchmarks.scaling (docs/results/maze-scaling/).
+domain: maze
+preset: quick
+dataset: {preset: quick, seed: 0}  # unused: the skills are shipped
+skills: pretrained:maze-skills
+meta_train_env: DCMRLMaze-train-v0
+target_env: DCMRLMaze-target-v0
+tasks: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+seeds: [0]
+episodes: 100
+condition_episodes: 20
+methods:
+  - {name: simpl-clip-q, method: simpl, args: [--epochs, "100", --critic-clips-skills]}
+  - {name: simpl-clip-sets, method: simpl, args: [--epochs, "100", --critic-clips-skills,
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024]}
+  - {name: dcmrl-q, method: dcmrl, args: [--epochs, "100"]}
+  - {name: dcmrl-sets, method: dcmrl, args: [--epochs, "100",
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024]}
+  - {name: simpl-clip-sets-x3, method: simpl, args: [--epochs, "100", --critic-clips-skills,
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
+      --set, updates_per_epoch=300]}
+  - {name: dcmrl-sets-x3, method: dcmrl, args: [--epochs, "100",
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
+      --set, updates_per_epoch=300]}
+  - {name: simpl-clip-sets-x3-200ep, method: simpl, args: [--epochs, "200", --critic-clips-skills,
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
+      --set, updates_per_epoch=300]}
+  - {name: dcmrl-sets-x3-200ep, method: dcmrl, args: [--epochs, "200",
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
+      --set, updates_per_epoch=300]}
