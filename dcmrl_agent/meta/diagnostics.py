@@ -5,12 +5,17 @@ Three measurements, each cheap next to an epoch's updates:
 * :func:`rewarded_share`: the share of posterior-mode conditioning sets that hold at least one
   rewarded transition. In the maze a successful episode ends at the goal, so it holds exactly one
   rewarded high-level transition; a set without one cannot say where the goal is.
-* :func:`context_probe`: per task, ``2 * sets_per_task`` posterior-mode sets drawn from the task's
-  encoder buffer (as the updates draw them) and encoded. The first half of each task's sets make
-  its centroid (the mean of their context means), the second half are held back and classified by
-  the nearest centroid (Euclidean). ``probe_accuracy`` is the share of held-back sets given their
-  own task; chance is ``1 / tasks``. The same pass gives each task's encoder KL to ``N(0, I)``
-  (the mean over its sets), the context's own measure of how much it says.
+* :func:`context_probe`: the episodes of each task's encoder buffer are split in two halves
+  (alternately: episodes 0, 2, 4, ... and 1, 3, 5, ...); ``sets_per_task`` posterior-mode sets drawn
+  from the first half make the task's centroid (the mean of their context means), as many sets drawn
+  from the second half are held back and classified by the nearest centroid (Euclidean).
+  ``probe_accuracy`` is the share of held-back sets given their own task; chance is ``1 / tasks``.
+  The halves share no episode, so the probe cannot recognise a task by the particular trajectories
+  in its buffer (sets drawn from one pool of transitions are told apart by any encoder, a random
+  one included): prior-mode episodes are drawn alike on every task, and only where they reach the
+  goal tells the tasks apart. A task whose buffer holds a single episode draws both from it. The
+  same pass gives each task's encoder KL to ``N(0, I)`` (the mean over its sets), the context's
+  own measure of how much it says.
 * posterior-mode vs prior-mode training success, already in ``progress.csv``
   (``posterior_success``, ``prior_success``): a context that steers makes the first higher.
 
@@ -80,10 +85,16 @@ def context_probe(
     """
     if sets_per_task < 1:
         raise ValueError(f"sets_per_task must be >= 1, got {sets_per_task}")
-    n_sets = 2 * sets_per_task
     means, kls = [], []
     for k in task_ids:
-        sets = torch.stack([buffers.encoder_set(int(k), set_size, generator) for _ in range(n_sets)])
+        episodes = buffers.enc[int(k)]
+        if not episodes:
+            raise RuntimeError(f"task {k} has an empty encoder buffer")
+        halves = [torch.cat(episodes[0::2]), torch.cat(episodes[1::2]) if len(episodes) > 1 else torch.cat(episodes)]
+        sets = torch.stack([
+            half[torch.randint(0, half.shape[0], (set_size,), generator=generator).to(half.device)]
+            for half in halves for _ in range(sets_per_task)
+        ])  # fmt: skip
         mean, log_std = agent.encoder(sets)
         means.append(mean)
         kls.append(kl_to_standard_normal(mean, log_std).mean())

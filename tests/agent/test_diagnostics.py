@@ -1,0 +1,99 @@
+"""The context diagnostics of meta-training (:mod:`dcmrl_agent.meta.diagnostics`): the share of
+posterior sets with a rewarded transition, and the nearest-centroid probe, which must tell tasks
+apart only by what differs between them, not by the particular episodes in each task's buffer."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from dcmrl_agent.common.collect import EpisodeResult
+from dcmrl_agent.common.config import skill_preset
+from dcmrl_agent.common.nets import init_params_
+from dcmrl_agent.meta.agent import MetaAgent
+from dcmrl_agent.meta.buffers import TaskBuffers
+from dcmrl_agent.meta.config import meta_preset
+from dcmrl_agent.meta.diagnostics import context_probe, probe_generator, reward_column, rewarded_share
+from dcmrl_agent.skills.model import SkillModel
+
+OBS, LATENT = 4, 10
+
+
+def agent() -> MetaAgent:
+    cfg = dataclasses.replace(meta_preset("smoke"), encoder_hidden=32)
+    skill = init_params_(SkillModel(skill_preset("smoke")), torch.Generator().manual_seed(2))
+    return MetaAgent(cfg, OBS, LATENT, skill.prior, torch.Generator().manual_seed(0)).eval()
+
+
+class MeanPool:
+    """An agent whose encoder is the mean of the first 5 features of a set (unit scale): it reads
+    exactly what differs between sets, so the probe's accuracy depends on the data alone."""
+
+    @staticmethod
+    def encoder(sets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean = sets[..., :5].mean(-2)
+        return mean, torch.zeros_like(mean)
+
+
+def episode(rng: np.random.Generator, n: int, shift: float = 0.0) -> EpisodeResult:
+    f = np.float32
+    obs = (rng.normal(size=(n, OBS)) + shift).astype(f)
+    return EpisodeResult(
+        obs, rng.normal(size=(n, LATENT)).astype(f), np.zeros(n, f), np.zeros(n, f), (obs + 0.1).astype(f), 0.0, False, n
+    )
+
+
+def filled(n_tasks: int, episodes: int, shift: float, seed: int = 0) -> TaskBuffers:
+    """Buffers whose task k holds ``episodes`` random episodes, shifted by ``shift * k``."""
+    rng = np.random.default_rng(seed)
+    cfg = dataclasses.replace(meta_preset("smoke"), encoder_buffer=0)
+    b = TaskBuffers(n_tasks, OBS, LATENT, cfg, torch.device("cpu"))
+    for k in range(n_tasks):
+        for _ in range(episodes):
+            b.add(k, episode(rng, 20, shift * k), to_encoder=True)
+    return b
+
+
+def test_rewarded_share_counts_sets_with_any_positive_reward():
+    col = reward_column(OBS, LATENT)
+    sets = torch.zeros(4, 5, 2 * OBS + LATENT + 2)
+    sets[1, 3, col] = 1.0  # one rewarded transition is enough
+    sets[2, :, col] = 1.0
+    sets[3, 0, col] = -1.0  # a negative reward is not a success
+    assert float(rewarded_share(sets, col)) == pytest.approx(0.5)
+    assert torch.isnan(rewarded_share(sets[:0], col))
+
+
+def test_probe_tells_apart_tasks_whose_data_differ():
+    out = context_probe(MeanPool(), filled(6, 4, shift=3.0), range(6), 16, 3, probe_generator(0, 1))  # type: ignore[arg-type]
+    assert out["diag/probe_accuracy"] == 1.0
+    assert len(out["per_task_kl"]) == 6
+    assert out["diag/encoder_kl_min"] <= out["diag/encoder_kl_mean"] <= out["diag/encoder_kl_max"]
+
+
+def test_probe_is_near_chance_when_only_the_episodes_differ():
+    # every task's episodes come from one distribution: nothing but the particular episodes tells
+    # the buffers apart, and the probe's disjoint halves must not reward recognising them
+    b = filled(20, 4, shift=0.0)
+    for k in range(20):  # the episodes themselves differ a lot: each is shifted by its own amount
+        b.enc[k] = [e + 4.0 * float(np.random.default_rng([k, i]).normal()) for i, e in enumerate(b.enc[k])]
+    out = context_probe(MeanPool(), b, range(20), 256, 4, probe_generator(0, 1))  # type: ignore[arg-type]
+    assert out["diag/probe_accuracy"] < 0.25  # chance 1/20
+    same_pool = [[torch.cat(e)] for e in b.enc]  # one pool per task: the same episodes on both sides
+    b.enc = same_pool
+    assert context_probe(MeanPool(), b, range(20), 256, 4, probe_generator(0, 1))["diag/probe_accuracy"] > 0.5  # type: ignore[arg-type]
+
+
+def test_probe_is_seeded_and_leaves_other_generators_alone():
+    b, a = filled(4, 3, shift=1.0), agent()
+    gen = torch.Generator().manual_seed(5)
+    before = gen.get_state()
+    x = context_probe(a, b, range(4), 8, 2, probe_generator(3, 7))
+    y = context_probe(a, b, range(4), 8, 2, probe_generator(3, 7))
+    assert x == y
+    assert torch.equal(gen.get_state(), before)
+    with pytest.raises(ValueError, match="sets_per_task"):
+        context_probe(a, b, range(4), 8, 0, probe_generator(3, 7))
