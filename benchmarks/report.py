@@ -28,7 +28,11 @@ Writes into ``OUT`` (or ``--out``):
 - ``summary.csv``: ``method, env, metric, mean, ci_low, ci_high, runs, versus`` with the metrics
   ``conditioning``, ``ep30``, ``ep50``, ... (the checkpoints the budget reaches), ``final``,
   ``median_final``, ``iqm_final`` (``mean`` holds the point estimate of each), and
-  ``prob_improvement_final`` / ``prob_improvement_ep50`` (P(method > versus));
+  ``prob_improvement_final`` / ``prob_improvement_ep50`` (P(method > versus)); for meta-learners
+  read from the run folder, ``train_posterior`` / ``train_prior`` / ``train``: the meta-training's
+  end level (training-task score over its last epochs, posterior-mode / prior-mode / all episodes;
+  ``env`` = the meta-training env), the mean over meta-training seeds (``runs``) with a bootstrap
+  interval over them;
 - ``results.md``: the tables, and the meta-learners' scores per meta-training seed beside each
   meta-training's end level (training-task score over its last epochs);
 - ``curves.png`` / ``curves.svg``: mean score per episode from the first fine-tuning episode on,
@@ -344,7 +348,7 @@ def improvements(runs: list[dict[str, Any]], window: int, seed: int = 0, reps: O
     return out
 
 
-def write_summary(rows: list[dict[str, Any]], pois: list[dict[str, Any]], path: Path) -> None:
+def write_summary(rows: list[dict[str, Any]], pois: list[dict[str, Any]], path: Path, levels: Sequence[dict[str, Any]] = ()) -> None:
     def num(v: float) -> str:
         return "" if not np.isfinite(v) else f"{v:.6g}"
 
@@ -358,6 +362,9 @@ def write_summary(rows: list[dict[str, Any]], pois: list[dict[str, Any]], path: 
         for p in pois:
             point, low, high = p["value"]
             w.writerow([p["x"], p["env"], f"prob_improvement_{p['at']}", num(point), num(low), num(high), p["runs_x"], p["y"]])
+        for lv in levels:
+            point, low, high = lv["value"]
+            w.writerow([lv["method"], lv["env"], lv["metric"], num(point), num(low), num(high), lv["runs"], ""])
 
 
 # ---------------------------------------------------------------------------------------------- tables
@@ -461,7 +468,9 @@ def per_meta_seed(runs: list[dict[str, Any]], window: int, seed: int = 0, reps: 
 
 
 def meta_progress(out: Path) -> list[tuple[str, dict[str, Any], list[dict[str, str]]]]:
-    """``(stage key, stage config, progress.csv rows)`` of every meta stage of the run folder's plan that logged any."""
+    """``(stage key, stage config, progress.csv rows)`` of every meta stage of the run folder's plan that logged any
+    (the config's ``_label``: the folder's ``NAME-seedS``; ``_tasks``: the run's number of meta-training tasks,
+    where its ``config.json`` says)."""
     found = []
     for stage_file in [f / STAGE for f in _current(out, "meta/*/" + STAGE)]:
         progress = stage_file.parent / RUN / "progress.csv"
@@ -470,7 +479,12 @@ def meta_progress(out: Path) -> list[tuple[str, dict[str, Any], list[dict[str, s
         with progress.open(newline="") as f:
             rows = list(csv.DictReader(f))
         if rows:
-            found.append((stage_file.parent.name.rsplit("-", 1)[-1], json.loads(stage_file.read_text()), rows))
+            config = json.loads(stage_file.read_text())
+            config["_label"] = stage_file.parent.name.rsplit("-", 1)[0]  # NAME-seedS, the folder name less its key
+            run_config = stage_file.parent / RUN / "config.json"
+            if run_config.exists():  # the number of meta-training tasks (the probe's chance level is 1 / tasks)
+                config["_tasks"] = len(json.loads(run_config.read_text()).get("task_ids", [])) or None
+            found.append((stage_file.parent.name.rsplit("-", 1)[-1], config, rows))
     return found
 
 
@@ -488,6 +502,30 @@ def meta_training_levels(out: Path, window: int) -> dict[str, dict[str, float]]:
                 level[mode] = float(np.mean(values))
         levels[key] = level
     return levels
+
+
+def meta_level_rows(runs: list[dict[str, Any]], out: Path, window: int, seed: int = 0, reps: Optional[int] = None) -> list[dict[str, Any]]:
+    """Summary rows ``train_posterior`` / ``train_prior`` / ``train``: per meta-learner, the mean over its
+    meta-training seeds of each meta-training's end level (training-task score over its last
+    ``window`` epochs) with a 95% bootstrap interval over the seeds (NaN bounds for one seed); the
+    ``env`` column holds the meta-training env."""
+    stages = {key: (config, rows) for key, config, rows in meta_progress(out)}
+    levels = meta_training_levels(out, window)
+    kw = {"seed": seed, **({"reps": reps} if reps else {})}
+    found = []
+    for method in _methods(runs):
+        keys = sorted({r["meta_key"] for r in runs if r["method"] == method and r.get("meta_key") in levels})
+        if not keys:
+            continue
+        env = str(stages[keys[0]][0].get("env", ""))
+        for mode, metric in (("posterior", "train_posterior"), ("prior", "train_prior"), ("train", "train")):
+            values = [levels[k][mode] for k in keys if mode in levels[k]]
+            if values:
+                m = stats.score_matrix([0] * len(values), values)
+                assert m is not None
+                found.append({"method": method, "env": env, "metric": metric, "value": stats.aggregate_estimates(m, ("mean",), **kw)["mean"],
+                              "runs": len(values)})  # fmt: skip
+    return found
 
 
 def per_seed_markdown(rows: list[dict[str, Any]], levels: dict[str, dict[str, float]], window: int) -> str:
@@ -693,33 +731,70 @@ def plot_trajectories(runs: list[dict[str, Any]], out: Path) -> Optional[Path]:
     return path
 
 
+#: the meta-training plot's panels: (title, progress.csv columns drawn (solid, then dashed), y range or None)
+META_PANELS = (
+    ("training-task score, all episodes", ("train",), "score"),
+    ("posterior mode (solid) vs prior mode (dashed)", ("posterior", "prior"), "score"),
+    ("posterior sets holding a rewarded transition", ("diag/rewarded_sets",), (-0.02, 1.02)),
+    ("context probe: nearest-centroid accuracy", ("diag/probe_accuracy",), (-0.02, 1.02)),
+    ("encoder KL to N(0, I) (mean over tasks)", ("diag/encoder_kl_mean",), None),
+)
+
+
 def plot_meta_training(out: Path, window: int, dest: Optional[Path] = None) -> Optional[Path]:
-    """Training-task success (kitchen: subtasks completed in order) over meta-training epochs, one line per
-    meta stage of the run folder ``out``; the picture goes to ``dest`` (default ``out``)."""
+    """Meta-training curves of every meta stage of the run folder ``out``, one line per stage, one
+    panel per quantity of :data:`META_PANELS` that some stage logged: the training-task score
+    (maze: success; kitchen: subtasks completed in order), posterior- against prior-mode score, and
+    the context diagnostics (:mod:`dcmrl_agent.meta.diagnostics`; the probe's chance level 1 / tasks
+    dotted). Scores are smoothed over ``window`` epochs. The picture goes to ``dest`` (default ``out``)."""
     from dcmrl_envs.maze.plot import pyplot
 
-    curves = []
+    stages = []
     kitchen = False
     for _, config, rows in meta_progress(out):
         stage_kitchen = "kitchen" in str(config.get("env", "")).lower()
         kitchen = kitchen or stage_kitchen
-        column = "train_return" if stage_kitchen else "train_success"
-        if rows and column in rows[0]:
-            label = f"{config['method']}{' ' + ' '.join(config['args']) if config.get('args') else ''}, seed {config['seed']}"
-            curves.append((label, np.array([float(r[column]) for r in rows])))
-    if not curves:
+        suffix = "return" if stage_kitchen else "success"
+        label = config.get("_label") or f"{config['method']}, seed {config['seed']}"
+        columns = {}
+        for name in {c for _, cs, _ in META_PANELS for c in cs}:
+            column = f"{name}_{suffix}" if "/" not in name else name
+            if rows and column in rows[0]:
+                values = np.array([float(r[column]) if r[column] not in ("", None) else np.nan for r in rows])
+                columns[name] = values if "/" in name else stats.window_scores(values, None, window)
+        stages.append((label, columns, config.get("_tasks")))
+    panels = [p for p in META_PANELS if any(c in cols for _, cols, _ in stages for c in p[1])]
+    if not panels:
         return None
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.2, 4.2))
-    for label, y in curves:
-        ax.plot(np.arange(1, len(y) + 1), stats.window_scores(y, None, window), label=label)
-    ax.set_xlabel("meta-training epoch")
-    what = "training-task subtasks in order" if kitchen else "training-task success"
-    ax.set_ylabel(f"{what}\n(mean of last {window} epochs)")
-    ax.set_ylim(-0.02, 4.08 if kitchen else 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+    ncols = min(3, len(panels))
+    nrows = -(-len(panels) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 3.6 * nrows), squeeze=False)
+    colours = _colours([label for label, _, _ in stages])
+    what = "subtasks in order" if kitchen else "success"
+    for ax, (title, names, ylim) in zip(axes.flat, panels):
+        for label, columns, _ in stages:
+            for style, name in zip(("-", "--"), names):
+                if name in columns:
+                    y = columns[name]
+                    ax.plot(np.arange(1, len(y) + 1), y, style, color=colours[label], label=label if style == "-" else None)
+        if names == ("diag/probe_accuracy",):
+            for tasks in sorted({t for _, _, t in stages if t}):
+                ax.axhline(1.0 / tasks, color="gray", linestyle=":", linewidth=1)
+                ax.text(1, 1.0 / tasks + 0.01, f"chance (1/{tasks})", fontsize=7, color="gray")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("meta-training epoch")
+        if ylim == "score":
+            ax.set_ylabel(f"training-task {what}\n(mean of last {window} epochs)")
+            ax.set_ylim(-0.02, 4.08 if kitchen else 1.02)
+        elif ylim is not None:
+            ax.set_ylim(*ylim)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0.04 + 0.025 * ((len(labels) + 3) // 4), 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8, frameon=False)
     path = (dest or out) / "meta_training.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -735,7 +810,7 @@ def write_report(runs: list[dict[str, Any]], out: Path, window: int = 10, seed: 
     write_tidy(runs, out / "results_tidy.csv")
     rows = summarise(runs, window, seed, reps)
     pois = improvements(runs, window, seed, reps)
-    write_summary(rows, pois, out / "summary.csv")
+    write_summary(rows, pois, out / "summary.csv", meta_level_rows(runs, run_dir, window, seed, reps) if run_dir else ())
     table = markdown_report(rows, pois, domain, window, checkpoints(runs))
     table += per_seed_markdown(per_meta_seed(runs, window, seed, reps), meta_training_levels(run_dir, window) if run_dir else {}, window)
     (out / "results.md").write_text(table)

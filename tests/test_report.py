@@ -128,6 +128,13 @@ def test_per_meta_seed_rows_beside_each_meta_trainings_end_level(tmp_path):
     assert "| DCMRLMaze-target-v0 | dcmrl | 0 | 2 | 0.00 [0.00, 0.00] | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] | 15 | 0.50 / 0.50 / 0.00 |" in table
     assert "| DCMRLMaze-target-v0 | dcmrl | 1 | 2 | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] | 15 | 0.10 / 0.10 / 0.00 |" in table
     assert "| sac |" not in table  # no meta-training: no per-seed row
+    # the end levels in summary.csv: the mean over the two meta seeds, with an interval over them
+    summary = _summary(tmp_path / "summary.csv")
+    post, prior = summary["dcmrl", "train_posterior", ""], summary["dcmrl", "train_prior", ""]
+    assert float(post["mean"]) == pytest.approx(0.3) and post["runs"] == "2"
+    assert float(post["ci_low"]) == pytest.approx(0.1) and float(post["ci_high"]) == pytest.approx(0.5)
+    assert float(prior["mean"]) == 0.0 and ("sac", "train_posterior", "") not in summary
+    assert (tmp_path / "meta_training.png").exists()
 
 
 def test_an_older_tidy_file_counts_from_0_and_takes_meta_seeds_from_the_suite(tmp_path):
