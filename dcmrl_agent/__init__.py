@@ -12,6 +12,23 @@ baselines beside it)::
     cli.py       the ``dcmrl`` console script: parses and dispatches only
 
 Importing the package itself loads nothing heavy; ``dcmrl`` is :func:`dcmrl_agent.cli.main`.
+:func:`load` gives the trained agent of any run (or ``pretrained:NAME``) to act with from Python
+(:mod:`dcmrl_agent.policy`).
 """
 
-__all__: list[str] = []
+from __future__ import annotations
+
+import os
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from dcmrl_agent.policy import Agent
+
+__all__ = ["load"]
+
+
+def load(run: str | os.PathLike[str], device: Any = "cpu") -> Agent:
+    """The trained agent of a run directory or ``pretrained:NAME``: see :func:`dcmrl_agent.policy.load`."""
+    from dcmrl_agent.policy import load as _load
+
+    return _load(run, device)
