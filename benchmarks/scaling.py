@@ -44,10 +44,9 @@ BENCH_META = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "b
 REFERENCE_EPOCHS, REFERENCE_REUSE, REFERENCE_BATCH = 1000, 256, 30 * 1024
 SKILL_HORIZON = 10
 TARGET_METRICS = ("conditioning", "ep30", "ep50", "ep100")
-DIAGNOSTICS = ("diag/rewarded_sets", "diag/probe_accuracy", "diag/encoder_kl_mean")
 COLUMNS = [
     "family", "setting", "method", "settings", "epochs", "updates", "cpu_hours", "train_posterior", "train_prior",
-    "rewarded_sets", "probe_accuracy", "encoder_kl", "runs",
+    "rewarded_sets", "rewarded_batches", "probe_accuracy", "encoder_kl", "runs",
     *(f"{m}{part}" for m in TARGET_METRICS for part in ("", "_low", "_high")),
 ]  # fmt: skip
 
@@ -122,7 +121,8 @@ def study_rows(out: Path, window: int, seed: int = 0, reps: Optional[int] = None
             "settings": settings_of(config.get("args", [])), "epochs": len(rows), "updates": int(float(rows[-1]["updates"])),
             "cpu_hours": float(rows[-1].get("cpu_s") or rows[-1]["time_s"]) / 3600,
             "train_posterior": _mean_last(rows, "posterior_success", window), "train_prior": _mean_last(rows, "prior_success", window),
-            "rewarded_sets": _mean_last(rows, "diag/rewarded_sets", window), "probe_accuracy": _mean_last(rows, "diag/probe_accuracy", window),
+            "rewarded_sets": _mean_last(rows, "diag/rewarded_sets", window),
+            "rewarded_batches": _mean_last(rows, "diag/rewarded_batches", window), "probe_accuracy": _mean_last(rows, "diag/probe_accuracy", window),
             "encoder_kl": _mean_last(rows, "diag/encoder_kl_mean", window), "runs": 0,
         }  # fmt: skip
         t = target.get(name)
@@ -144,7 +144,7 @@ def _num(v: Any, digits: int = 2) -> str:
 
 def markdown(rows: list[dict[str, Any]], paper: Optional[dict[str, float]], window: int, epochs_ran: dict[str, int]) -> str:
     lines = [
-        "| method | setting | epochs | updates | CPU-h | train posterior / prior | rewarded sets | probe acc. | encoder KL "
+        "| method | setting | epochs | updates | CPU-h | train posterior / prior | rewarded sets / batches | probe acc. | encoder KL "
         "| runs | conditioning | ep 30 | ep 50 | ep 100 |",
         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
@@ -156,13 +156,14 @@ def markdown(rows: list[dict[str, Any]], paper: Optional[dict[str, float]], wind
 
         lines.append(
             f"| {r['family']} | {r['setting']} | {r['epochs']} | {r['updates']} | {r['cpu_hours']:.2f} | "
-            f"{_num(r['train_posterior'])} / {_num(r['train_prior'])} | {_num(r['rewarded_sets'])} | {_num(r['probe_accuracy'])} | "
+            f"{_num(r['train_posterior'])} / {_num(r['train_prior'])} | {_num(r['rewarded_sets'])} / {_num(r['rewarded_batches'])} | "
+            f"{_num(r['probe_accuracy'])} | "
             f"{_num(r['encoder_kl'], 1)} | {r['runs']} | " + " | ".join(cell(m) for m in TARGET_METRICS) + " |"
         )
     notes = [
         "",
         f"*Meta-training columns: the last {window} epochs' mean (training-task success of posterior- and prior-mode "
-        "episodes; the share of posterior sets with a rewarded transition; the nearest-centroid probe's accuracy, chance "
+        "episodes; the shares of posterior sets and of actor-critic task batches with a rewarded transition; the nearest-centroid probe's accuracy, chance "
         "1/40; the encoder's KL to N(0, I), mean over tasks). CPU-h: the meta-training's process CPU time (adaptation not "
         "counted). Target columns: success on the 10 target tasks, one trial each (adaptation seed 0), mean with a 95% "
         "bootstrap interval over the tasks; a score at episode K is the mean over episodes K-9..K after conditioning.*",

@@ -5,6 +5,9 @@ Three measurements, each cheap next to an epoch's updates:
 * :func:`rewarded_share`: the share of posterior-mode conditioning sets that hold at least one
   rewarded transition. In the maze a successful episode ends at the goal, so it holds exactly one
   rewarded high-level transition; a set without one cannot say where the goal is.
+* the share of the update's actor-critic task batches that hold a rewarded transition
+  (``diag/rewarded_batches``, also :func:`rewarded_share`): the critic learns where a goal is only
+  from those, and the encoder learns only through the critic.
 * :func:`context_probe`: the episodes of each task's encoder buffer are split in two halves
   (alternately: episodes 0, 2, 4, ... and 1, 3, 5, ...); ``sets_per_task`` posterior-mode sets drawn
   from the first half make the task's centroid (the mean of their context means), as many sets drawn
@@ -36,6 +39,7 @@ from dcmrl_agent.meta.buffers import TaskBuffers
 #: the diagnostics' columns in ``progress.csv`` (in this order)
 DIAGNOSTIC_FIELDS = (
     "diag/rewarded_sets",
+    "diag/rewarded_batches",
     "diag/probe_accuracy",
     "diag/encoder_kl_mean",
     "diag/encoder_kl_min",

@@ -64,7 +64,8 @@ Choices of this implementation (the paper leaves them open; see also :class:`Met
 
 Every epoch's row of ``progress.csv`` also says whether the context carries the task
 (:mod:`dcmrl_agent.meta.diagnostics`): posterior- and prior-mode success side by side, the share of
-posterior sets holding a rewarded transition (``diag/rewarded_sets``), a nearest-centroid probe of
+posterior sets holding a rewarded transition (``diag/rewarded_sets``) and of actor-critic task batches
+(``diag/rewarded_batches``), a nearest-centroid probe of
 the posterior means (``diag/probe_accuracy``, chance = 1 / tasks) and the encoder's KL to N(0, I)
 (``diag/encoder_kl_*``; per task in ``encoder_kl.csv``); ``cpu_s`` is the run's process CPU time.
 
@@ -126,7 +127,7 @@ def progress_fields(config: MetaConfig) -> list[str]:
         "kl/policy_prior", "kl/policy_post", "kl/encoder_prior", "kl/encoder_post",
         "coef/enc_prior", "coef/enc_post", "coef/policy_prior", "coef/policy_post",
     ]  # fmt: skip
-    fields_ += [f for f in DIAGNOSTIC_FIELDS if config.probe_sets > 0 or f == "diag/rewarded_sets"]
+    fields_ += [f for f in DIAGNOSTIC_FIELDS if config.probe_sets > 0 or not f.startswith(("diag/probe", "diag/encoder_kl"))]
     if config.contrastive:
         fields_.append("loss/contrastive")
     for part, on in (("context", config.has_context_gq), ("skill", config.has_skill_gq)):
@@ -436,6 +437,7 @@ def meta_train(
                     gq_initialised = True
                 stats = meta_losses(agent, batch, gen)
                 stats["diag/rewarded_sets"] = rewarded_share(batch.post_sets, reward_col)
+                stats["diag/rewarded_batches"] = rewarded_share(batch.rewards, 0)
                 optimizer.zero_grad(set_to_none=True)
                 stats.pop("total").backward()
                 optimizer.step()

@@ -57,7 +57,8 @@ def test_smoke_meta_training_end_to_end(skills, tmp_path):
     assert [r["epoch"] for r in rows] == ["1", "2"]
     assert list(rows[0]) == progress_fields(meta_preset("smoke"))
     for key in ("train_success", "loss/critic", "loss/contrastive", "loss/context_gq_total", "coef/policy_post",
-                "skill_perplexity", "context_codes_used"):  # fmt: skip
+                "skill_perplexity", "context_codes_used", "diag/rewarded_sets", "diag/rewarded_batches", "diag/probe_accuracy",
+                "diag/encoder_kl_mean", "cpu_s"):  # fmt: skip
         assert rows[-1][key] != "", key
     state = load_checkpoint(out / CHECKPOINT_NAME, ["agent", "buffers", "optimizer"])
     assert any(k.startswith("skill_gq.codebook") for k in state["agent"])
