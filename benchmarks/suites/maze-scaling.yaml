@@ -6,7 +6,11 @@ description: >-
   step: the quick preset (posterior sets of 256 from a 2000-transition encoder buffer, 100 updates an
   epoch, 100 epochs); "sets" (posterior sets of 1024 from a 4000-transition buffer, so that most sets
   hold a rewarded transition); "sets-x3" (the same with 300 updates an epoch, a reuse rate about 3x
-  the quick preset's); "sets-x3-200ep" (and 200 epochs). Each meta-training records its CPU time
+  the quick preset's); "sets-x3-200ep" (and 200 epochs). Two more, chosen from the first runs'
+  diagnostics (a critic batch of 256 transitions per task held a rewarded transition about one time in
+  six, and the encoder learns only through the critic): "sets-b1024" (the reference's 1024 transitions
+  per task in each update) and, for DCMRL, "sets-goal" (its public code's goal-transition forcing: one
+  stored goal-reaching transition in every task's batch). Each meta-training records its CPU time
   (progress.csv cpu_s) and the context diagnostics; each is adapted to the 10 target tasks (20
   conditioning + 80 fine-tuning episodes, adaptation seed 0). The report is
   python -m benchmarks.scaling (docs/results/maze-scaling/).
@@ -39,3 +43,12 @@ methods:
   - {name: dcmrl-sets-x3-200ep, method: dcmrl, args: [--epochs, "200",
       --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
       --set, updates_per_epoch=300]}
+  - {name: simpl-clip-sets-b1024, method: simpl, args: [--epochs, "100", --critic-clips-skills,
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
+      --set, batch_per_task=1024]}
+  - {name: dcmrl-sets-goal, method: dcmrl, args: [--epochs, "100",
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
+      --set, goal_forcing=true]}
+  - {name: dcmrl-sets-b1024, method: dcmrl, args: [--epochs, "100",
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
+      --set, batch_per_task=1024]}
