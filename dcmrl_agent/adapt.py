@@ -178,12 +178,15 @@ def adapt(
     resume: bool = False,
     tensorboard: Optional[str] = None,
     skills_dir: Optional[str | os.PathLike[str]] = None,
+    env_kwargs: Optional[dict[str, Any]] = None,
 ) -> AdaptResult:
     """Condition on, then fine-tune on, task ``task`` of ``env_id``; write ``episodes.csv`` under ``out_dir``.
 
     Args:
         resume: continue the run in ``out_dir`` exactly from its checkpoint.
         skills_dir: where the meta-training run's skills are now, if they moved (default: where it recorded them).
+        env_kwargs: ``gym.make`` keyword arguments of the target env (recorded in ``config.json``), e.g.
+            ``{"goals": [(12, 7)]}``: a target family of your own, ``task`` indexing its goals.
 
     Raises:
         FileExistsError: ``out_dir`` already holds a run and ``resume`` is False.
@@ -209,10 +212,10 @@ def adapt(
     if config.domain != env_domain:
         raise ConfigError(f"the adaptation config is for the {config.domain} domain, but {env_id!r} is a {env_domain} env")
     n_cond = max(config.condition_episodes, 0)
-    envs = [FixedTask(make_env(env_id, config.max_episode_steps), task) for _ in range(max(n_cond, 1))]
+    envs = [FixedTask(make_env(env_id, config.max_episode_steps, env_kwargs), task) for _ in range(max(n_cond, 1))]
     run_record = {
         "stage": STAGE, "method": record["method"], "meta": run_dir_label(meta_dir), "env": env_id, "task": task,
-        "seed": seed, "config": to_dict(config),
+        "seed": seed, "config": to_dict(config), **({"env_kwargs": dict(env_kwargs)} if env_kwargs else {}),
     }  # fmt: skip
     state: Optional[dict[str, Any]] = None
     if has_run:

@@ -433,7 +433,7 @@ def _last_progress_row(out_dir: str) -> dict[str, float]:
 def _adapt(args: argparse.Namespace) -> int:
 
     from dcmrl_agent.adapt import adapt, adapt_config_from
-    from dcmrl_agent.baselines.pearl_cli import adapt_other
+    from dcmrl_agent.baselines.pearl_cli import adapt_other, env_kwargs_arg
     from dcmrl_agent.common.checkpoint import load_config_json
     from dcmrl_agent.common.envs import domain_of_env
 
@@ -447,6 +447,7 @@ def _adapt(args: argparse.Namespace) -> int:
     result = adapt(
         config, args.meta, args.env, args.task, args.out, seed=args.seed, device=args.device,
         progress_bar=not args.no_progress, resume=args.resume, skills_dir=args.skills, tensorboard=args.tensorboard,
+        env_kwargs=env_kwargs_arg(args.env_kwargs),
     )  # fmt: skip
 
     def rate(x: float) -> str:

@@ -20,7 +20,7 @@ from dcmrl_agent.common.config import ConfigError, apply_overrides, to_dict
 from dcmrl_envs.argtypes import positive_int
 
 
-def _env_kwargs(text: Optional[str]) -> Optional[dict[str, Any]]:
+def env_kwargs_arg(text: Optional[str]) -> Optional[dict[str, Any]]:
     if text is None:
         return None
     try:
@@ -52,7 +52,8 @@ def add_adapt_options(a: argparse.ArgumentParser) -> None:
     a.add_argument(
         "--env-kwargs",
         default=None,
-        help="PEARL runs: gym.make keyword arguments as JSON (default: the meta-training run's)",
+        help='gym.make keyword arguments of the target env as JSON, e.g. \'{"goals": [[12, 7]]}\' (a goal of your own: '
+        "task 0 of that family); DCMRL / SiMPL / PEARL runs (PEARL's default: the meta-training run's)",
     )
     a.add_argument(
         "--set",
@@ -104,7 +105,7 @@ def run_baseline(args: argparse.Namespace) -> int:
             return _print(config)
         r = meta_train_pearl(
             config, args.env, args.out, seed=args.seed, device=args.device, resume=args.resume, max_epochs=args.stop_after,
-            progress_bar=not args.no_progress, preset=args.preset, env_kwargs=_env_kwargs(args.env_kwargs),
+            progress_bar=not args.no_progress, preset=args.preset, env_kwargs=env_kwargs_arg(args.env_kwargs),
         )  # fmt: skip
         row = r.last_row
         print(
@@ -140,10 +141,8 @@ def adapt_other(args: argparse.Namespace) -> Optional[int]:
     stage = record.get("stage")
     preset = args.preset or record.get("preset") or "quick"
     domain = domain_of_env(args.env)
-    if stage not in (pearl_mod.STAGE, mtrl_mod.STAGE) and (
-        args.no_fine_tune or args.from_scratch or args.env_kwargs or args.set
-    ):
-        raise ConfigError("--no-fine-tune, --from-scratch, --env-kwargs and --set apply to PEARL / MTRL runs only")
+    if stage not in (pearl_mod.STAGE, mtrl_mod.STAGE) and (args.no_fine_tune or args.from_scratch or args.set):
+        raise ConfigError("--no-fine-tune, --from-scratch and --set apply to PEARL / MTRL runs only")
     if stage == pearl_mod.STAGE:
         from dcmrl_agent.baselines.pearl_adapt import adapt_pearl, pearl_adapt_config_from
 
@@ -160,7 +159,7 @@ def adapt_other(args: argparse.Namespace) -> Optional[int]:
             return _print(config)
         r = adapt_pearl(
             config, args.meta, args.env, args.task, args.out, seed=args.seed, device=args.device,
-            progress_bar=not args.no_progress, resume=args.resume, env_kwargs=_env_kwargs(args.env_kwargs),
+            progress_bar=not args.no_progress, resume=args.resume, env_kwargs=env_kwargs_arg(args.env_kwargs),
         )  # fmt: skip
         print(
             f"adapt ({r.method}): task {args.task}, {r.episodes} episodes ({config.condition_episodes} conditioning); success "

@@ -77,6 +77,8 @@ def make_env(env_id: str, max_episode_steps: int = 0, env_kwargs: Optional[dict[
         return gym.make(env_id, **kwargs)
     except gym.error.Error as err:
         raise ConfigError(f"cannot make env {env_id!r}: {err}") from err
+    except TypeError as err:  # a keyword the env does not take
+        raise ConfigError(f"cannot make env {env_id!r} with keyword arguments {sorted(kwargs)}: {err}") from None
 
 
 def check_skills_domain(skill_domain: str, env_id: str, skills_dir: str) -> None:

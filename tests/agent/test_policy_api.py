@@ -97,3 +97,21 @@ def test_clear_errors(tmp_path, untrained_skills):
         agent.predict(np.zeros(5))
     with pytest.raises(CheckpointError, match="load"):
         dcmrl_agent.load(tmp_path / "nothing")
+
+
+def test_adapt_a_meta_learner_to_a_goal_of_your_own_from_the_cli(tmp_path, untrained_meta_run, capsys):
+    import json
+
+    from dcmrl_agent.cli import main
+    from tests.cli_helpers import one_error_line
+
+    meta = untrained_meta_run(tmp_path)
+    common = ["adapt", "--meta", meta, "--env", "DCMRLMaze-target-v0", "--task", "0", "--preset", "smoke", "--device", "cpu",
+              "--no-progress"]  # fmt: skip
+    out = tmp_path / "adapt"
+    assert main([*common, "--env-kwargs", '{"goals": [[12, 7]]}', "--out", str(out)]) == 0
+    assert json.loads((out / "config.json").read_text())["env_kwargs"] == {"goals": [[12, 7]]}
+    capsys.readouterr()
+    assert main([*common, "--env-kwargs", '{"no_such_kwarg": 1}', "--out", str(tmp_path / "bad")]) == 2
+    one_error_line(capsys, "no_such_kwarg")
+    assert not (tmp_path / "bad").exists()
