@@ -186,8 +186,16 @@ class TaskFamilyMixin:
 
     @property
     def pinned_task(self) -> Optional[Any]:
-        """The task pinned with :meth:`set_task`, or ``None`` when tasks are drawn."""
+        """The task pinned with :meth:`set_task`, or ``None`` when tasks are drawn.
+
+        Assigning it is :meth:`set_task`, so a vector env gives each copy its own task with
+        ``envs.set_attr("pinned_task", [0, 1, 2])`` (``envs.call("set_task", k)`` pins one task on all).
+        """
         return None if self._pinned is None else self._pinned[1]
+
+    @pinned_task.setter
+    def pinned_task(self, task: Any) -> None:
+        self.set_task(task)
 
     def set_task(self, task: Any) -> None:
         """Run ``task`` in every episode from the next ``reset()`` on, until ``set_task(None)``.
