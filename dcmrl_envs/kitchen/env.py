@@ -238,6 +238,7 @@ class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle
         self.task_id, self.task = self._select_task(seed, options)
         self._subtask_checks = tuple(SUBTASK_QPOS[name] for name in self.task.subtasks)
         self._n_credited = 0
+        self._stepped = False
         # one random stream: the inner env's observation noise is seeded from this env's np_random
         inner_seed = int(self.np_random.integers(2**31 - 1))
         obs, inner_info = self._kitchen.reset(seed=inner_seed)
@@ -248,6 +249,7 @@ class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle
         if a.shape != (ACTION_DIM,) or not np.isfinite(a).all():
             raise ValueError(f"action must be {ACTION_DIM} finite numbers in [-1, 1], got {action!r}")
         obs, _, _, _, inner_info = self._kitchen.step(a)
+        self._stepped = True
         qpos = self.data.qpos
         checks = self._subtask_checks
         reward = 0.0
@@ -266,6 +268,18 @@ class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle
             False,
             self._info(inner_info["episode_task_completions"]),
         )
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The constructor's arguments (EzPickle): a copy is a fresh env. Refused mid-episode, where the copy
+        would silently restart the physics (the robot's and the objects' state is not carried over)."""
+        if getattr(self, "_stepped", False):
+            import pickle
+
+            raise pickle.PicklingError(
+                "a DCMRLKitchen env cannot be pickled mid-episode (its physics state would be lost); pickle it before "
+                "the first step after reset(), or pickle what makes it (gym.make's id and keyword arguments)"
+            )
+        return EzPickle.__getstate__(self)
 
     def render(self) -> Optional[np.ndarray]:
         """A ``uint8 (height, width, 3)`` frame from FrankaKitchen's default camera."""

@@ -346,6 +346,29 @@ class DCMRLMazeEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
             reward = -dist
         return self._obs_at(x, y), reward, success, False, self._info(success)
 
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict[str, Any]:
+        """The constructor's arguments (EzPickle) plus the episode: physics state, task, pin and both generators,
+        so a copy pickled mid-episode steps on exactly as the original would."""
+        state = EzPickle.__getstate__(self)
+        state["_episode"] = {
+            "qpos": self.data.qpos.copy(), "qvel": self.data.qvel.copy(), "time": float(self.data.time),
+            "task_id": self.task_id, "task": self.task, "pinned": self._pinned, "task_rng": self._task_rng,
+            "np_random": self._np_random, "np_random_seed": self._np_random_seed,
+        }  # fmt: skip
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        episode = state.pop("_episode", None)
+        EzPickle.__setstate__(self, state)
+        if episode is None:
+            return
+        self.data.qpos[:], self.data.qvel[:], self.data.time = episode["qpos"], episode["qvel"], episode["time"]
+        mujoco.mj_forward(self.model, self.data)
+        self.task_id, self.task, self._pinned, self._task_rng = episode["task_id"], episode["task"], episode["pinned"], episode["task_rng"]
+        self._np_random, self._np_random_seed = episode["np_random"], episode["np_random_seed"]
+
     # ------------------------------------------------------------------ rendering
     def render(self) -> Optional[np.ndarray]:
         """A top-down ``uint8 (H*px, W*px, 3)`` picture: walls, the goal's success disc, the agent.
