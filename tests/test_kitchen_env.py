@@ -281,6 +281,49 @@ def test_gymnasium_env_checker_passes_without_warnings(env_id):
     env.close()
 
 
+@pytest.mark.parametrize("kwargs", [{"goal_observable": True}, {"reward_type": "dense"}])
+def test_oracle_observation_and_dense_reward_pass_both_checkers(kwargs):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make("DCMRLKitchen-target-v0", **kwargs)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+        sb3_check_env(env, warn=True)
+    assert [str(w.message) for w in caught] == []
+    env.close()
+
+
+def test_oracle_observation_is_the_ordering_one_hot_and_dense_reward_the_distance_to_the_next_subtask():
+    from dcmrl_envs.kitchen.env import SUBTASK_QPOS
+    from dcmrl_envs.tasks import KITCHEN_SUBTASKS
+
+    oracle = gym.make("DCMRLKitchen-target-v0", goal_observable=True)
+    plain = gym.make("DCMRLKitchen-target-v0")
+    dense = gym.make("DCMRLKitchen-target-v0", reward_type="dense")
+    for env in (oracle, plain, dense):
+        env.unwrapped.set_task(3)
+    o, _ = oracle.reset(seed=0)
+    p, _ = plain.reset(seed=0)
+    dense.reset(seed=0)
+    task = oracle.unwrapped.task
+    assert o.shape == (59 + 4 * 7,)
+    np.testing.assert_array_equal(o[:59], p)  # the same state, the ordering appended
+    code = o[59:].reshape(4, 7)
+    assert [KITCHEN_SUBTASKS[int(k)] for k in code.argmax(1)] == list(task.subtasks) and code.sum() == 4
+    _, r, *_ = dense.step(np.zeros(9))
+    _, r_plain, *_ = plain.step(np.zeros(9))
+    idx, goal = SUBTASK_QPOS[task.subtasks[0]]
+    assert r == pytest.approx(r_plain - np.linalg.norm(dense.unwrapped.data.qpos[idx] - goal))
+    with pytest.raises(ValueError, match="goal_observable must be True or False"):
+        gym.make("DCMRLKitchen-target-v0", goal_observable="no")
+    with pytest.raises(ValueError, match="reward_type"):
+        gym.make("DCMRLKitchen-target-v0", reward_type="shaped")
+    for env in (oracle, plain, dense):
+        env.close()
+
+
 def test_gymnasium_render_check_passes(offscreen_gl):
     from gymnasium.utils.env_checker import check_env
 

@@ -96,11 +96,15 @@ def _observation_bounds(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
 class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle):
     """A family of Franka-kitchen tasks that differ only in the (hidden) order of their subtasks.
 
-    Observation: ``float32 (59,)``, FrankaKitchen's state (see the module docstring).
+    Observation: ``float32 (59,)``, FrankaKitchen's state (see the module docstring); with
+    ``goal_observable=True``, ``(59 + 7 L,)``: the task's ordering appended as one one-hot over the 7
+    subtasks per position (``L`` = the longest task of the family, 4; shorter tasks padded with zeros).
     Action: ``float32 (9,)`` in ``[-1, 1]``: 7 arm joint velocities and 2 finger velocities, scaled
     by 2 rad/s by FrankaKitchen (which turns them into position-servo targets).
     Reward: the number of subtasks credited in this step (ordered credit, at most one per subtask
-    and episode). Terminates when all of the task's subtasks are credited; the time limit (280 steps
+    and episode); ``reward_type="dense"`` adds ``-distance`` of the next uncredited subtask's
+    elements from their goal (``||qpos[idx] - goal||``, FrankaKitchen's own measure; 0 once all are
+    credited), as the maze's ``"distance"`` reward. Terminates when all of the task's subtasks are credited; the time limit (280 steps
     for the registered ids) comes from ``gym.make``.
 
     ``info``: ``task_id``; ``completed``, the subtasks credited so far, in order; ``success`` and
@@ -125,6 +129,8 @@ class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle
         width, height: size of rendered frames.
         robot_noise_ratio, object_noise_ratio: FrankaKitchen's observation-noise scales (its defaults).
         task_seed: seed of the task generator (``None``: seeded by ``reset(seed=...)``); see "Tasks".
+        goal_observable: append the task's ordering to the observation (oracle / multi-task use).
+        reward_type: ``"sparse"`` (default, the papers') or ``"dense"`` (see "Reward").
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -140,6 +146,8 @@ class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle
         robot_noise_ratio: float = 0.01,
         object_noise_ratio: float = 0.0005,
         task_seed: Optional[int] = None,
+        goal_observable: bool = False,
+        reward_type: str = "sparse",
     ) -> None:
         EzPickle.__init__(
             self,
@@ -151,7 +159,14 @@ class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle
             robot_noise_ratio=robot_noise_ratio,
             object_noise_ratio=object_noise_ratio,
             task_seed=task_seed,
+            goal_observable=goal_observable,
+            reward_type=reward_type,
         )
+        if not isinstance(goal_observable, (bool, np.bool_)):
+            raise ValueError(f"goal_observable must be True or False, got {goal_observable!r}")
+        if reward_type not in ("sparse", "dense"):
+            raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
+        self.goal_observable, self.reward_type = bool(goal_observable), reward_type
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         if render_mode is not None and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
@@ -190,6 +205,11 @@ class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle
         self._subtask_checks: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
 
         low, high = _observation_bounds(self.model)
+        self._positions = max(len(t.subtasks) for t in self.tasks)
+        if self.goal_observable:
+            extra = self._positions * len(KITCHEN_SUBTASKS)
+            low, high = np.concatenate([low, np.zeros(extra, np.float32)]), np.concatenate([high, np.ones(extra, np.float32)])
+        self._goal_code = np.zeros(0, np.float32)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACTION_DIM,), dtype=np.float32)
 
@@ -239,10 +259,15 @@ class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle
         self._subtask_checks = tuple(SUBTASK_QPOS[name] for name in self.task.subtasks)
         self._n_credited = 0
         self._stepped = False
+        if self.goal_observable:
+            code = np.zeros((self._positions, len(KITCHEN_SUBTASKS)), np.float32)
+            for k, name in enumerate(self.task.subtasks):
+                code[k, KITCHEN_SUBTASKS.index(name)] = 1.0
+            self._goal_code = code.reshape(-1)
         # one random stream: the inner env's observation noise is seeded from this env's np_random
         inner_seed = int(self.np_random.integers(2**31 - 1))
         obs, inner_info = self._kitchen.reset(seed=inner_seed)
-        return obs["observation"].astype(np.float32), self._info(inner_info["episode_task_completions"])
+        return self._observation(obs), self._info(inner_info["episode_task_completions"])
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         a = np.asarray(action, dtype=np.float64)
@@ -261,13 +286,20 @@ class DCMRLKitchenEnv(TaskFamilyMixin, gym.Env[np.ndarray, np.ndarray], EzPickle
             self._n_credited += 1
             reward += 1.0
         terminated = self._n_credited == len(checks)
+        if self.reward_type == "dense" and not terminated:
+            idx, goal = checks[self._n_credited]
+            reward -= float(np.linalg.norm(qpos[idx] - goal))
         return (
-            obs["observation"].astype(np.float32),
+            self._observation(obs),
             reward,
             terminated,
             False,
             self._info(inner_info["episode_task_completions"]),
         )
+
+    def _observation(self, obs: dict[str, Any]) -> np.ndarray:
+        state = obs["observation"].astype(np.float32)
+        return np.concatenate([state, self._goal_code]) if self.goal_observable else state
 
     def __getstate__(self) -> dict[str, Any]:
         """The constructor's arguments (EzPickle): a copy is a fresh env. Refused mid-episode, where the copy
