@@ -15,7 +15,7 @@ over its *non-conditioning* episodes among K-9..K (``--window``); empty for a ru
 The conditioning episodes (contexts drawn from the prior) are scored apart, as ``conditioning``:
 the papers log only the episodes after them (SiMPL's curves start at episode 21).
 
-**Statistics** (rliable, Agarwal et al. 2021; :mod:`benchmarks.stats`): means, medians and
+**Statistics** (rliable, Agarwal et al. 2021; :mod:`dcmrl_agent.stats`): means, medians and
 interquartile means (IQM) over runs with 95% *stratified* bootstrap intervals (target tasks are the
 strata, runs are resampled within each task), the probability of improvement P(X > Y) of each pair
 of methods with its interval, and performance profiles. Every bootstrap is seeded (``--seed``).
@@ -59,7 +59,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from benchmarks import stats
+from dcmrl_agent import stats
 from benchmarks.stages import DONE, PLAN, RUN, STAGE
 from benchmarks.suite import META_METHODS
 from dcmrl_envs.argtypes import OneLineParser, positive_int
