@@ -58,12 +58,14 @@ class SkillGaussian:
 @dataclass
 class AgentState:
     """What a skill-based agent carries between calls of :meth:`Agent.predict`, per env: the current
-    skill latent, the steps it has run, the context (meta-learners) and the skill noise generator."""
+    skill latent, the steps it has run, the prior-mode context (unconditioned meta-learners), and the
+    generators of the skill noise and of those contexts."""
 
     skill: np.ndarray
     steps: np.ndarray
     context: Optional[np.ndarray]
     noise: list[np.random.Generator] = field(default_factory=list)
+    context_noise: list[np.random.Generator] = field(default_factory=list)
 
 
 class Agent:
@@ -85,7 +87,6 @@ class Agent:
         self.horizon, self.latent_bound, self.device = horizon, latent_bound, device
         self._high, self._skills, self._meta, self._sac = high, skills, meta, sac
         self._context = context  # (ctx,) or None
-        self._ctx_gen = torch.Generator().manual_seed(0)
         self._state: Optional[AgentState] = None
 
     def __repr__(self) -> str:
@@ -177,8 +178,9 @@ class Agent:
         if n_envs < 1:
             raise ValueError(f"n_envs must be >= 1, got {n_envs}")
         noise = [np.random.default_rng(None if seed is None else seed + i) for i in range(n_envs)]
+        contexts = [np.random.default_rng(None if seed is None else [seed + i, 1]) for i in range(n_envs)]
         latent = 0 if self._sac is not None else self._skills.config.latent_dim
-        return AgentState(np.zeros((n_envs, latent), np.float32), np.zeros(n_envs, np.int64), None, noise)
+        return AgentState(np.zeros((n_envs, latent), np.float32), np.zeros(n_envs, np.int64), None, noise, contexts)
 
     @torch.no_grad()
     def predict(
@@ -218,7 +220,7 @@ class Agent:
                 starts = starts | (state.steps == 0)
             fresh = starts & (state.steps == 0)
             for i in np.flatnonzero(fresh):  # a prior-mode context per episode
-                state.context[i] = 0.0 if deterministic else torch.randn(dim, generator=self._ctx_gen).numpy()
+                state.context[i] = 0.0 if deterministic else state.context_noise[i].standard_normal(dim, dtype=np.float32)
         boundary = np.flatnonzero(state.steps % self.horizon == 0)
         if len(boundary):
             ctx = None

@@ -115,3 +115,23 @@ def test_adapt_a_meta_learner_to_a_goal_of_your_own_from_the_cli(tmp_path, untra
     assert main([*common, "--env-kwargs", '{"no_such_kwarg": 1}', "--out", str(tmp_path / "bad")]) == 2
     one_error_line(capsys, "no_such_kwarg")
     assert not (tmp_path / "bad").exists()
+
+
+def test_an_unconditioned_meta_learner_draws_a_seeded_prior_context_per_episode(tmp_path, untrained_meta_run):
+    agent = dcmrl_agent.load(untrained_meta_run(tmp_path))
+    obs = np.zeros(4, np.float32)
+
+    def contexts(seed: int) -> list[np.ndarray]:
+        agent.reset(seed=seed)
+        agent.predict(obs)
+        first = agent._state.context[0].copy()
+        agent.predict(obs, episode_start=[True])  # a new episode: a new prior-mode context
+        return [first, agent._state.context[0].copy()]
+
+    a, b = contexts(3), contexts(3)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert not np.allclose(a[0], a[1]) and not np.allclose(a[0], contexts(4)[0])
+    agent.reset(seed=3)
+    agent.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(agent._state.context[0], 0.0)  # the prior's mean
