@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import multiprocessing as mp
+import os
 import shutil
 import signal
 import sys
@@ -33,6 +34,7 @@ from typing import Any, Optional
 
 from benchmarks.stages import DONE, FAILED, PLAN, STAGE, Stage, check_plan, plan, run_stage, write_json_atomic
 from benchmarks.suite import SuiteError, load_suite
+from dcmrl_agent.common.locks import FolderLockedError, lock_folder
 from dcmrl_envs.argtypes import OneLineParser, describe_os_error, positive_float, positive_int
 
 REPO = Path(__file__).resolve().parent.parent
@@ -178,6 +180,11 @@ def execute(
     }
 
 
+#: the suffix of the runner's lock file beside its output folder OUT (``.OUT.runner.lock``; readers,
+#: the report and --dry-run, take none)
+RUNNER_LOCK = ".runner.lock"
+
+
 def select_methods(stages: list[Stage], names: Sequence[str]) -> list[Stage]:
     """The stages of the methods named (by their suite name) and every stage they need, in plan order.
 
@@ -260,13 +267,26 @@ def _main(argv: Optional[Sequence[str]] = None) -> int:
         except ValueError as err:
             print(f"benchmarks.run: error: --methods: {err}", file=sys.stderr)
             return 2
-    if args.no_resume and out.exists():
-        shutil.rmtree(out)
-    if args.dry_run:
+    if args.dry_run:  # a reader: no lock
         for s in selected:
             state = "done" if (out / s.dir / DONE).exists() else "failed" if (out / s.dir / FAILED).exists() else "todo"
             print(f"{state:<6} {s.label}")
         return 0
+    # one runner per output folder: the lock file sits beside it, so --no-resume's rmtree keeps it
+    try:
+        lock = lock_folder(out.parent, f".{out.name}{RUNNER_LOCK}")
+    except FolderLockedError as err:
+        print(f"benchmarks.run: error: --out {out}: another runner is writing it ({str(err).split('(', 1)[-1]}", file=sys.stderr)
+        return 2
+    try:
+        return _execute(args, suite, stages, selected, out)
+    finally:
+        os.close(lock)
+
+
+def _execute(args: argparse.Namespace, suite: Any, stages: list[Stage], selected: list[Stage], out: Path) -> int:
+    if args.no_resume and out.exists():
+        shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "suite.json", suite.as_dict())
     write_json_atomic(out / PLAN, {"stages": [s.dir for s in stages]})  # the report reads only these

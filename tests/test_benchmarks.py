@@ -313,6 +313,30 @@ def test_runner_out_is_a_file(tmp_path, capsys):
     assert "is a file" in capsys.readouterr().err
 
 
+def test_a_second_runner_on_the_same_out_is_refused(tmp_path, capsys):
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "suite-out"
+    holder = subprocess.Popen(  # another process holds the runner's lock of --out
+        [sys.executable, "-c", "import sys, time; from dcmrl_agent.common.locks import lock_folder; "
+         f"lock_folder({str(tmp_path)!r}, {'.suite-out' + runner.RUNNER_LOCK!r}); print('held', flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        assert runner.main([write_suite(tmp_path, SMALL), "--out", str(out), "--no-progress", "--no-resume"]) == 2
+        err = capsys.readouterr().err
+        assert "another runner is writing it" in err and f"PID {holder.pid}" in err and len(err.strip().splitlines()) == 1
+        assert not out.exists()  # --no-resume deleted nothing, nothing was written
+    finally:
+        holder.kill()
+        holder.wait()
+    fd = __import__("dcmrl_agent.common.locks", fromlist=["lock_folder"]).lock_folder(tmp_path, ".suite-out" + runner.RUNNER_LOCK)
+    os.close(fd)  # released when its holder died
+
+
 def test_simpl_meta_stages_run_baseline_simpl_with_every_dcmrl_addition_off(tmp_path):
     """The runner's SiMPL stage must be `baseline simpl` (triplet loss, GQ-VAEs and goal forcing off)."""
     from benchmarks.stages import plan, stage_command
