@@ -57,6 +57,17 @@ def test_tiny_dataset_loads_back_with_minari(tiny):
     assert check_maze_dataset(tiny) == []
 
 
+def test_the_namespace_says_what_it_holds_and_a_missing_dataset_names_the_generator(tiny, datasets):
+    import json
+
+    from dcmrl_envs.datasets.common import open_dataset
+
+    meta = json.loads((datasets / "dcmrl" / "namespace_metadata.json").read_text())
+    assert meta["display_name"] == "dcmrl" and "no download" in meta["description"]
+    with pytest.raises(FileNotFoundError, match="dcmrl-datasets maze --dataset-id dcmrl/absent-v0"):
+        open_dataset("dcmrl/absent-v0")
+
+
 def test_same_seed_gives_identical_arrays_for_1_and_2_workers():
     cfg = MazeDatasetConfig(steps=2500, seed=11)
     one, s1 = generate_maze_episodes(cfg, workers=1, progress=False)

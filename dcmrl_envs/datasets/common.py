@@ -116,7 +116,8 @@ def open_dataset(dataset_id: str) -> Any:
     folder = root / dataset_id
     if not folder.is_dir():
         raise FileNotFoundError(
-            f"no dataset {dataset_id!r} under {root} (set MINARI_DATASETS_PATH, or generate it first)"
+            f"no dataset {dataset_id!r} under {root} (set MINARI_DATASETS_PATH, or generate it first: "
+            f"dcmrl-datasets {'kitchen' if 'kitchen' in dataset_id else 'maze'} --dataset-id {dataset_id}; it cannot be downloaded)"
         )
     data = folder / "data"
     meta_path = data / "metadata.json"
@@ -418,6 +419,7 @@ def write_minari_dataset(
         namespace_file = tmp_root / Path(dataset_id).parent / "namespace_metadata.json"
         if namespace_file.exists() and not (final.parent / "namespace_metadata.json").exists():
             shutil.copy2(namespace_file, final.parent / "namespace_metadata.json")
+        _describe_namespace(final.parent / "namespace_metadata.json", Path(dataset_id).parent.as_posix())
         if final.exists():  # overwrite: move the old one aside first, drop it once the new one is in place
             old = tmp_root / "old"
             os.replace(final, old)
@@ -425,6 +427,31 @@ def write_minari_dataset(
     finally:
         shutil.rmtree(tmp_root, ignore_errors=True)
     return final
+
+
+#: what ``namespace_metadata.json`` of the project's namespace says (Minari leaves it ``{}``)
+NAMESPACE_METADATA = {
+    "display_name": "dcmrl",
+    "description": (
+        "Task-agnostic offline datasets of the dcmrl project (meta-RL with skills and task contexts): planner-driven "
+        "point-maze episodes and scripted Franka-kitchen demonstrations, without rewards or task labels. Generated "
+        "locally with dcmrl-datasets (no download)."
+    ),
+}
+
+
+def _describe_namespace(path: Path, namespace: str) -> None:
+    """Fill the ``dcmrl`` namespace's metadata when Minari left it empty (other namespaces are left alone)."""
+    if namespace != "dcmrl":
+        return
+    try:
+        current = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        current = {}
+    if not current:
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(NAMESPACE_METADATA), encoding="utf-8")
+        os.replace(tmp, path)
 
 
 def check_free_space(root: Path, episodes: Sequence[Episode]) -> None:
