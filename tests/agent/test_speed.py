@@ -80,7 +80,7 @@ def test_meta_training_with_env_workers_runs_the_same_epochs(tmp_path, untrained
         out = tmp_path / f"w{workers}"
         meta_train(cfg, "DCMRLMaze-train10-v0", skills, out, device="cpu", progress_bar=False, env_workers=workers)
         with open(out / "progress.csv") as f:
-            rows[workers] = [{k: v for k, v in r.items() if k != "time_s"} for r in csv.DictReader(f)]
+            rows[workers] = [{k: v for k, v in r.items() if k not in ("time_s", "cpu_s")} for r in csv.DictReader(f)]
     assert len(rows[1]) == 1 and rows[1][-1]["env_steps"] != "0"
     assert rows[2] == rows[1]
 
