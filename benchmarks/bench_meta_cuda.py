@@ -5,7 +5,7 @@ fused Adam step + the critic target's ``lerp``, on a fixed random batch of the p
 the agent, the batch and the noise generator on ``--device``, synchronised before each clock read.
 The projection: the reference's number of updates (1000 epochs of ``int(256 * new / (30 * 1024))``
 updates, ``new`` = high-level transitions collected an epoch, ``--new-transitions``, default the
-14960 measured in ``docs/results/maze-scaling``) times the median seconds per update. Collection (the
+14007 measured in ``docs/results/maze-scaling``) times the median seconds per update. Collection (the
 maze's physics runs on the CPU, ~2 s an epoch for the quick preset's lockstep episodes) is not in
 it; with 1000 epochs it adds well under an hour.
 
@@ -79,7 +79,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--presets", default="quick,paper", help="comma-separated meta presets to time (default quick,paper)")
     p.add_argument("--steps", type=int, default=20, help="timed updates per preset (default 20)")
     p.add_argument("--warmup", type=int, default=3, help="untimed updates first (default 3)")
-    p.add_argument("--new-transitions", type=float, default=14960.0, help="high-level transitions collected an epoch (default 14960)")
+    p.add_argument("--new-transitions", type=float, default=14007.0, help="high-level transitions collected an epoch (default 14007, measured on the 40-task maze)")
     p.add_argument("--tf32", action="store_true", help="allow TF32 matmuls on CUDA (default: full fp32, as on the CPU)")
     p.add_argument("--out", required=True, help="output folder (bench_meta_cuda.json)")
     args = p.parse_args(argv)

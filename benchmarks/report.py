@@ -735,7 +735,7 @@ def plot_trajectories(runs: list[dict[str, Any]], out: Path) -> Optional[Path]:
 META_PANELS = (
     ("training-task score, all episodes", ("train",), "score"),
     ("posterior mode (solid) vs prior mode (dashed)", ("posterior", "prior"), "score"),
-    ("holding a rewarded transition: posterior sets (solid), actor-critic batches (dashed)",
+    ("with a rewarded transition: posterior sets (solid), critic batches (dashed)",
      ("diag/rewarded_sets", "diag/rewarded_batches"), (-0.02, 1.02)),
     ("context probe: nearest-centroid accuracy", ("diag/probe_accuracy",), (-0.02, 1.02)),
     ("encoder KL to N(0, I) (mean over tasks)", ("diag/encoder_kl_mean",), None),

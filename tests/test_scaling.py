@@ -90,4 +90,4 @@ def test_the_gpu_check_runs_anywhere_on_a_small_preset(tmp_path):
 
     assert bench_main(["--device", "cpu", "--presets", "smoke", "--steps", "1", "--warmup", "0", "--out", str(tmp_path)]) == 0
     result = json.loads((tmp_path / "bench_meta_cuda.json").read_text())
-    assert result["cases"]["smoke"]["s_per_update_median"] > 0 and result["reference_updates"] == 1000 * int(256 * 14960 / 30720)
+    assert result["cases"]["smoke"]["s_per_update_median"] > 0 and result["reference_updates"] == 1000 * int(256 * 14007 / 30720)

@@ -97,3 +97,22 @@ def test_probe_is_seeded_and_leaves_other_generators_alone():
     assert torch.equal(gen.get_state(), before)
     with pytest.raises(ValueError, match="sets_per_task"):
         context_probe(a, b, range(4), 8, 0, probe_generator(3, 7))
+
+
+def test_the_context_probe_tool_reads_a_finished_meta_training(tmp_path, untrained_skills, capsys):
+    from benchmarks.context_probe import main as probe_main
+    from dcmrl_agent.cli import main
+
+    skills = untrained_skills(tmp_path / "skills")
+    assert main(["meta-train", "--env", "DCMRLMaze-train10-v0", "--skills", skills, "--preset", "smoke", "--out",
+                 str(tmp_path / "meta"), "--device", "cpu", "--no-progress"]) == 0  # fmt: skip
+    capsys.readouterr()
+    assert probe_main([str(tmp_path / "meta"), "--sizes", "8", "--out", str(tmp_path / "p.json")]) == 0
+    import json
+
+    (result,) = json.loads((tmp_path / "p.json").read_text())
+    assert result["tasks"] == 2 and result["chance"] == 0.5 and result["epoch"] == 2
+    cell = result["sizes"]["8"]
+    assert 0.0 <= cell["disjoint_halves"] <= 1.0 and 0.0 <= cell["one_pool"] <= 1.0
+    assert "| 8 |" in capsys.readouterr().out
+    assert probe_main([str(tmp_path / "nothing")]) == 2
