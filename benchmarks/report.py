@@ -59,9 +59,9 @@ from typing import Any, Optional
 
 import numpy as np
 
-from dcmrl_agent import stats
 from benchmarks.stages import DONE, PLAN, RUN, STAGE
 from benchmarks.suite import META_METHODS
+from dcmrl_agent import stats
 from dcmrl_envs.argtypes import OneLineParser, positive_int
 from dcmrl_envs.argtypes import seed as seed_arg
 

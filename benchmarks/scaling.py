@@ -148,17 +148,15 @@ def markdown(rows: list[dict[str, Any]], paper: Optional[dict[str, float]], wind
         "| runs | conditioning | ep 30 | ep 50 | ep 100 |",
         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
-    for r in rows:
-        def cell(m: str) -> str:
-            if m not in r:
-                return "—"
-            return f"{r[m]:.2f} [{_num(r[m + '_low'])}, {_num(r[m + '_high'])}]"
+    def cell(r: dict[str, Any], m: str) -> str:
+        return "—" if m not in r else f"{r[m]:.2f} [{_num(r[m + '_low'])}, {_num(r[m + '_high'])}]"
 
+    for r in rows:
         lines.append(
             f"| {r['family']} | {r['setting']} | {r['epochs']} | {r['updates']} | {r['cpu_hours']:.2f} | "
             f"{_num(r['train_posterior'])} / {_num(r['train_prior'])} | {_num(r['rewarded_sets'])} / {_num(r['rewarded_batches'])} | "
             f"{_num(r['probe_accuracy'])} | "
-            f"{_num(r['encoder_kl'], 1)} | {r['runs']} | " + " | ".join(cell(m) for m in TARGET_METRICS) + " |"
+            f"{_num(r['encoder_kl'], 1)} | {r['runs']} | " + " | ".join(cell(r, m) for m in TARGET_METRICS) + " |"
         )
     notes = [
         "",

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dcmrl_agent import stats
 from benchmarks.report import load_runs, load_tidy, method_pairs, summarise
 from benchmarks.report import main as report_main
 from benchmarks.stages import DONE, RUN, STAGE
+from dcmrl_agent import stats
 
 ENV = "DCMRLMaze-target-v0"
 

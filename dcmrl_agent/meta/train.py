@@ -63,11 +63,11 @@ Choices of this implementation (the paper leaves them open; see also :class:`Met
   before the epoch's prior-mode episodes (they are collected in the same lockstep batch).
 
 Every epoch's row of ``progress.csv`` also says whether the context carries the task
-(:mod:`dcmrl_agent.meta.diagnostics`): posterior- and prior-mode success side by side, the share of
-posterior sets holding a rewarded transition (``diag/rewarded_sets``) and of actor-critic task batches
-(``diag/rewarded_batches``), a nearest-centroid probe of
-the posterior means (``diag/probe_accuracy``, chance = 1 / tasks) and the encoder's KL to N(0, I)
-(``diag/encoder_kl_*``; per task in ``encoder_kl.csv``); ``cpu_s`` is the run's process CPU time.
+(:mod:`dcmrl_agent.meta.diagnostics`): posterior- and prior-mode success side by side, the shares of
+posterior sets and of actor-critic task batches holding a rewarded transition
+(``diag/rewarded_sets``, ``diag/rewarded_batches``), a nearest-centroid probe of the posterior means
+(``diag/probe_accuracy``, chance = 1 / tasks) and the encoder's KL to N(0, I) (``diag/encoder_kl_*``;
+per task in ``encoder_kl.csv``); ``cpu_s`` is the run's process CPU time.
 
 A run directory holds ``config.json``, ``progress.csv`` (one row per epoch), ``encoder_kl.csv`` and
 ``checkpoint.pt`` (model, optimiser, every buffer, both random generators); ``resume=True``
@@ -112,7 +112,13 @@ from dcmrl_agent.meta.agent import MetaAgent
 from dcmrl_agent.meta.buffers import TaskBuffers
 from dcmrl_agent.meta.config import STAGE, MetaConfig, check_feasible
 from dcmrl_agent.meta.contrastive import TwoStageSampler, sample_code_sets
-from dcmrl_agent.meta.diagnostics import DIAGNOSTIC_FIELDS, context_probe, probe_generator, reward_column, rewarded_share
+from dcmrl_agent.meta.diagnostics import (
+    DIAGNOSTIC_FIELDS,
+    context_probe,
+    probe_generator,
+    reward_column,
+    rewarded_share,
+)
 from dcmrl_agent.meta.losses import UpdateBatch, meta_losses
 from dcmrl_agent.pretrained import run_dir_label
 from dcmrl_agent.skills.model import load_skill_model
