@@ -85,7 +85,8 @@ def test_full_episodes_complete_their_four_subtasks():
     assert summary.success_rate >= 1 / 3
     for ep in episodes:
         if ep.metadata["all_done"]:
-            assert ep.terminations[-1] and ep.metadata["n_completed"] == 4
+            assert ep.metadata["n_completed"] == 4
+        assert not ep.terminations.any() and ep.truncations[-1]  # the recovered task env has no terminal state there
 
 
 def test_check_catches_a_target_ordering_and_a_wild_action(datasets, capsys):

@@ -52,8 +52,9 @@ def test_tiny_dataset_loads_back_with_minari(tiny):
         assert not ep.rewards.any()
         assert np.abs(ep.observations[0, :2] - m["start"]).max() <= 0.1 + 1e-5  # env's own start noise
         if m["reached"]:
-            assert ep.terminations[-1] and np.linalg.norm(ep.observations[-1, :2] - m["goal"]) <= 0.5 + 1e-5
-        assert ep.terminations[-1] != ep.truncations[-1]
+            assert np.linalg.norm(ep.observations[-1, :2] - m["goal"]) <= 0.5 + 1e-5
+        # the recovered DCMRLMaze-train-v0 terminates only at a task goal: an episode ending at its own goal is truncated
+        assert not ep.terminations.any() and ep.truncations[-1]
     assert check_maze_dataset(tiny) == []
 
 

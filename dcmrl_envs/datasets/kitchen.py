@@ -4,8 +4,9 @@ The human teleoperation data of earlier work cannot be had, so each episode runs
 expert of :mod:`dcmrl_envs.kitchen.expert` through a random ordering of 4 of the 7 subtasks
 (never one of the 10 target orderings), with Gaussian action noise and the expert's randomised
 start posture, waypoints, speed and grasp holds. An episode ends when all four subtasks are
-credited in order (termination), when the expert's scripts are over, or at ``max_episode_steps``
-(truncation). Rewards are all zero; each episode's metadata records its ordering and the subtasks
+credited in order, when the expert's scripts are over, or at ``max_episode_steps``; every episode
+ends truncated, never terminated (the task env that ``recover_environment()`` returns terminates
+only when *its* task's ordering is done, which the data does not know). Rewards are all zero; each episode's metadata records its ordering and the subtasks
 actually completed.
 """
 
@@ -116,7 +117,7 @@ def make_kitchen_episode(cfg: KitchenDatasetConfig, env: Any, index: int) -> Epi
         observations[t] = obs
     terminations = np.zeros(t, dtype=bool)
     truncations = np.zeros(t, dtype=bool)
-    (terminations if terminated else truncations)[-1] = True
+    truncations[-1] = True  # see the module docstring; 'all_done' in the metadata says whether all four were
     completed = list(info["completed"])
     return Episode(
         observations=observations[: t + 1].copy(),
@@ -226,7 +227,7 @@ def check_kitchen_dataset(dataset: Any, min_success_rate: float = 0.8, max_joint
     Checks: shapes and dtypes; finite values; actions within [-1, 1]; no robot joint jumping more than
     ``max_joint_step`` rad in one step (commands are at most 0.16 rad/step); zero rewards; each
     ordering is 4 distinct known subtasks and not a target ordering; the completed subtasks are a
-    prefix of the ordering and terminations agree with them; the share of episodes that complete all
+    prefix of the ordering; every episode ends truncated, not terminated; the share of episodes that complete all
     four, and the share that complete all four within the tasks' 280 steps (:data:`TASK_LIMIT`), both
     at least ``min_success_rate``.
     """
@@ -260,8 +261,8 @@ def check_kitchen_dataset(dataset: Any, min_success_rate: float = 0.8, max_joint
             problems.append(f"{name}: ordering {list(ordering)} is a target ordering")
         if completed != ordering[: len(completed)]:
             problems.append(f"{name}: completed {list(completed)} is not a prefix of its ordering {list(ordering)}")
-        if bool(episode.terminations[-1]) != (len(completed) == 4):
-            problems.append(f"{name}: terminates={bool(episode.terminations[-1])} but completed {len(completed)} of 4")
+        if episode.terminations.any() or not episode.truncations[-1]:
+            problems.append(f"{name}: terminations / truncations do not end it truncated (the recovered env has no terminal state there)")
         done.append(len(completed) == 4)
         within.append(len(completed) == 4 and t <= TASK_LIMIT)
     if done and np.mean(done) < min_success_rate:

@@ -46,7 +46,8 @@ DESCRIPTION = (
     "along the BFS shortest path with a PD waypoint controller and Gaussian action noise. Observations "
     "are the env's float32 (x, y, vx, vy) in the task files' (row, column) frame; actions the 2-D force. "
     "Rewards are all zeros: the data has no reward and no task labels. Episode metadata ('start', "
-    "'goal', 'reached') is for analysis only. No goal lies within the success radius of a goal of the "
+    "'goal', 'reached') is for analysis only. Every episode ends truncated, never terminated: the recovered "
+    "task env terminates only at a task goal, and an episode's own goal is none. No goal lies within the success radius of a goal of the "
     "excluded families (metadata 'dcmrl' -> 'excluded_families')."
 )
 
@@ -177,12 +178,11 @@ def make_maze_episode(cfg: MazeDatasetConfig, state: _WorkerState, index: int) -
         x, y, vx, vy = obs.tolist()
     if t < cfg.min_episode_steps:
         return None
+    # the task env that recover_environment() returns terminates only at a task goal, which the
+    # planner's own goal is not: every episode ends truncated ('reached' in the metadata says more)
     terminations = np.zeros(t, dtype=bool)
     truncations = np.zeros(t, dtype=bool)
-    if reached:
-        terminations[-1] = True
-    else:
-        truncations[-1] = True
+    truncations[-1] = True
     return Episode(
         observations=np.stack(observations),
         actions=actions[:t].copy(),
@@ -252,7 +252,8 @@ def check_maze_dataset(dataset: Any, min_success_rate: float = 0.8, max_step: fl
     Checks: shapes and dtypes; actions within [-1, 1]; no position jump larger than ``max_step``
     inside an episode (the physics move at most ~0.053 per step); no position inside a wall (the
     ball's centre stays out of every wall cell); zero rewards; the planner episodes' success rate;
-    no goal near an excluded goal; the recorded goal is reached where an episode terminates.
+    no goal near an excluded goal; every episode ends truncated, not terminated (the recovered env
+    terminates only at a task goal); an episode marked ``reached`` ends at its recorded goal.
     """
     problems: list[str] = []
     meta = dataset.storage.metadata.get("dcmrl", {})
@@ -290,9 +291,12 @@ def check_maze_dataset(dataset: Any, min_success_rate: float = 0.8, max_step: fl
                 f"{name}: ends {np.min(np.linalg.norm(excluded - obs[-1, :2], axis=1)):.3f} from an excluded goal, "
                 f"inside its success radius {success}: a solved target task"
             )
-        if episode.terminations[-1] and np.linalg.norm(obs[-1, :2] - goal) > goal_radius + 1e-4:
-            problems.append(f"{name}: terminates {np.linalg.norm(obs[-1, :2] - goal):.3f} away from its goal")
-        reached.append(bool(episode.terminations[-1]))
+        if episode.terminations.any() or not episode.truncations[-1]:
+            problems.append(f"{name}: terminations / truncations do not end it truncated (the recovered env has no terminal state there)")
+        hit = bool(m.get("reached", False))
+        if hit and np.linalg.norm(obs[-1, :2] - goal) > goal_radius + 1e-4:
+            problems.append(f"{name}: marked reached but ends {np.linalg.norm(obs[-1, :2] - goal):.3f} away from its goal")
+        reached.append(hit)
     if reached and np.mean(reached) < min_success_rate:
         problems.append(f"success rate {np.mean(reached):.2f} of the planner episodes is below {min_success_rate}")
     return problems
