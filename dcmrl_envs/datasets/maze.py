@@ -48,7 +48,8 @@ DESCRIPTION = (
     "Rewards are all zeros: the data has no reward and no task labels. Episode metadata ('start', "
     "'goal', 'reached') is for analysis only. Every episode ends truncated, never terminated: the recovered "
     "task env terminates only at a task goal, and an episode's own goal is none. No goal lies within the success radius of a goal of the "
-    "excluded families (metadata 'dcmrl' -> 'excluded_families')."
+    "excluded families (metadata 'dcmrl' -> 'excluded_families'), and no episode ends inside one's success radius; "
+    "paths may pass through such a disc on their way (the guarantee covers goals and episode ends, not paths)."
 )
 
 
