@@ -107,12 +107,17 @@ def test_the_context_probe_tool_reads_a_finished_meta_training(tmp_path, untrain
     assert main(["meta-train", "--env", "DCMRLMaze-train10-v0", "--skills", skills, "--preset", "smoke", "--out",
                  str(tmp_path / "meta"), "--device", "cpu", "--no-progress"]) == 0  # fmt: skip
     capsys.readouterr()
-    assert probe_main([str(tmp_path / "meta"), "--sizes", "8", "--out", str(tmp_path / "p.json")]) == 0
+    assert probe_main([str(tmp_path / "meta"), "--sizes", "8", "--swap", "2", "--out", str(tmp_path / "p.json")]) == 0
     import json
 
     (result,) = json.loads((tmp_path / "p.json").read_text())
     assert result["tasks"] == 2 and result["chance"] == 0.5 and result["epoch"] == 2
     cell = result["sizes"]["8"]
     assert 0.0 <= cell["disjoint_halves"] <= 1.0 and 0.0 <= cell["one_pool"] <= 1.0
-    assert "| 8 |" in capsys.readouterr().out
+    swap = result["swap"]
+    assert swap["episodes_per_task"] == 2 and 0.0 <= swap["own_context"] <= 1.0 and 0.0 <= swap["other_task_context"] <= 1.0
+    d, lo, hi = swap["difference"]
+    assert lo <= d <= hi and d == pytest.approx(swap["own_context"] - swap["other_task_context"])
+    printed = capsys.readouterr().out
+    assert "| 8 |" in printed and "another task's context" in printed
     assert probe_main([str(tmp_path / "nothing")]) == 2
