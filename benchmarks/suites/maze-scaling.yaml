@@ -52,3 +52,8 @@ methods:
   - {name: dcmrl-sets-b1024, method: dcmrl, args: [--epochs, "100",
       --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
       --set, batch_per_task=1024]}
+  # the control for DCMRL's goal forcing (the first setting whose context steered): the same forcing for
+  # SiMPL + clip (SiMPL's code has none; config.json then records method "dcmrl", the suite name says what it is)
+  - {name: simpl-clip-sets-goal, method: simpl, args: [--epochs, "100", --critic-clips-skills,
+      --set, posterior_transitions=1024, --set, encoder_buffer=4000, --set, warmup_encoder_transitions=1024,
+      --set, goal_forcing=true]}
