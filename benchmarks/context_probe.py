@@ -23,29 +23,52 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Optional
 
 from dcmrl_envs.argtypes import OneLineParser, positive_int
 
 
-def probe_run(run: str, sizes: Sequence[int], sets_per_task: int = 4, seed: int = 0) -> dict[str, Any]:
+@dataclass(frozen=True)
+class LoadedRun:
+    """A finished meta-training's agent, skills, record, encoder buffers and epoch (loaded once per run)."""
+
+    run: str
+    agent: Any
+    skills: Any
+    record: dict[str, Any]
+    buffers: Any
+    epoch: int
+
+
+def load_run(run: str) -> LoadedRun:
     import torch
 
     from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_checkpoint
     from dcmrl_agent.meta.agent import load_meta_agent
     from dcmrl_agent.meta.buffers import TaskBuffers
-    from dcmrl_agent.meta.diagnostics import context_probe, probe_generator
     from dcmrl_agent.pretrained import resolve_run_dir
 
     agent, skills, record = load_meta_agent(run, "cpu")
     agent.eval()
     state = load_checkpoint(f"{resolve_run_dir(run)}/{CHECKPOINT_NAME}", ["buffers", "epoch"])
-    n_tasks = len(record["task_ids"])
-    buffers = TaskBuffers(n_tasks, skills.config.obs_dim, skills.config.latent_dim, agent.config, torch.device("cpu"), prior=agent.prior)
+    c = skills.config
+    buffers = TaskBuffers(len(record["task_ids"]), c.obs_dim, c.latent_dim, agent.config, torch.device("cpu"), prior=agent.prior)
     buffers.load_state_dict(state["buffers"])
-    pooled = TaskBuffers(n_tasks, skills.config.obs_dim, skills.config.latent_dim, agent.config, torch.device("cpu"))
+    return LoadedRun(run, agent, skills, record, buffers, int(state["epoch"]))
+
+
+def probe_run(loaded: LoadedRun, sizes: Sequence[int], sets_per_task: int = 4, seed: int = 0) -> dict[str, Any]:
+    import torch
+
+    from dcmrl_agent.meta.buffers import TaskBuffers
+    from dcmrl_agent.meta.diagnostics import context_probe, probe_generator
+
+    agent, c, buffers = loaded.agent, loaded.skills.config, loaded.buffers
+    n_tasks = len(loaded.record["task_ids"])
+    pooled = TaskBuffers(n_tasks, c.obs_dim, c.latent_dim, agent.config, torch.device("cpu"))
     pooled.enc = [[torch.cat(episodes)] for episodes in buffers.enc]
-    out: dict[str, Any] = {"run": run, "epoch": int(state["epoch"]), "tasks": n_tasks, "chance": 1.0 / n_tasks, "sizes": {}}
+    out: dict[str, Any] = {"run": loaded.run, "epoch": loaded.epoch, "tasks": n_tasks, "chance": 1.0 / n_tasks, "sizes": {}}
     for n in sizes:
         disjoint = context_probe(agent, buffers, range(n_tasks), n, sets_per_task, probe_generator(seed, -1))
         same = context_probe(agent, pooled, range(n_tasks), n, sets_per_task, probe_generator(seed, -1))
@@ -53,25 +76,17 @@ def probe_run(run: str, sizes: Sequence[int], sets_per_task: int = 4, seed: int 
     return out
 
 
-def swap_test(run: str, episodes: int = 1, seed: int = 0) -> dict[str, Any]:
+def swap_test(loaded: LoadedRun, episodes: int = 1, seed: int = 0) -> dict[str, Any]:
     """Training-task success with each task's own posterior context and with another task's (paired seeds)."""
     import numpy as np
     import torch
 
-    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_checkpoint
     from dcmrl_agent.common.collect import collect_episodes
     from dcmrl_agent.common.envs import make_env
-    from dcmrl_agent.meta.agent import load_meta_agent
-    from dcmrl_agent.meta.buffers import TaskBuffers
-    from dcmrl_agent.pretrained import resolve_run_dir
 
-    agent, skills, record = load_meta_agent(run, "cpu")
-    agent.eval()
-    state = load_checkpoint(f"{resolve_run_dir(run)}/{CHECKPOINT_NAME}", ["buffers", "epoch"])
+    agent, skills, record, buffers = loaded.agent, loaded.skills, loaded.record, loaded.buffers
     tasks = list(record["task_ids"])
     n = len(tasks)
-    buffers = TaskBuffers(n, skills.config.obs_dim, skills.config.latent_dim, agent.config, torch.device("cpu"), prior=agent.prior)
-    buffers.load_state_dict(state["buffers"])
     gen = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         sets = torch.stack([buffers.encoder_set(k, agent.config.posterior_transitions, gen) for k in range(n)])
@@ -79,7 +94,7 @@ def swap_test(run: str, episodes: int = 1, seed: int = 0) -> dict[str, Any]:
     other = own[[(k + n // 2) % n for k in range(n)]]
     seeds = np.random.default_rng(seed).integers(0, 2**31 - 1, size=n * episodes).tolist()
     jobs = [k for _ in range(episodes) for k in range(n)]
-    out: dict[str, Any] = {"run": run, "epoch": int(state["epoch"]), "tasks": n, "episodes_per_task": episodes}
+    out: dict[str, Any] = {"run": loaded.run, "epoch": loaded.epoch, "tasks": n, "episodes_per_task": episodes}
     per_task: dict[str, np.ndarray] = {}
     for name, ctx in (("own_context", own), ("other_task_context", other)):
         envs = [make_env(record["env"], agent.config.max_episode_steps) for _ in jobs]
@@ -115,9 +130,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     results = []
     for run in args.runs:
         try:
-            results.append(probe_run(run, args.sizes))
+            loaded = load_run(run)
+            results.append(probe_run(loaded, args.sizes))
             if args.swap:
-                results[-1]["swap"] = swap_test(run, args.swap)
+                results[-1]["swap"] = swap_test(loaded, args.swap)
         except (CheckpointError, FileNotFoundError) as err:
             print(f"benchmarks.context_probe: error: {err}", file=sys.stderr)
             return 2
