@@ -5,7 +5,8 @@ A suite expands into a graph of stages, each run once and shared by everything d
     dataset  ->  skills  ->  meta-train (simpl, dcmrl and variants; per seed)  ->  trials
                         \\->  trials of spirl                     sac trials need nothing
 
-Each stage's folder is named by a hash of its configuration (and of its inputs' hashes), so a
+Each stage's folder is named by a hash of its configuration (and of its inputs' hashes: the keys of
+the stages it reads, the SHA-256 of the shipped models it reads), so a
 rerun finds finished stages by their ``DONE`` file and skips them, a stage whose configuration
 changed gets a new folder, and a crashed or killed stage (no ``DONE``) is run again on its own.
 The configuration includes the resolved preset of the stage's command (``settings``), so editing a
@@ -55,6 +56,23 @@ def _key(config: dict[str, Any]) -> str:
     return hashlib.sha1(json.dumps(config, sort_keys=True).encode()).hexdigest()[:10]
 
 
+def input_digest(model: str) -> str:
+    """The SHA-256 of a shipped model's checkpoint (``pretrained:NAME``): part of the key of every stage
+    that reads it, so a model re-exported since a stage ran gives that stage a new folder instead of
+    reusing outputs made from the old one.
+
+    Raises:
+        FileNotFoundError: an unknown name, or a model folder without its checkpoint.
+    """
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, file_digest
+    from dcmrl_agent.pretrained import resolve_run_dir
+
+    path = Path(resolve_run_dir(model)) / CHECKPOINT_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"{model}: no checkpoint at {path}")
+    return file_digest(path)
+
+
 def preset_settings(kind: str, method: str, preset: str, domain: str) -> dict[str, Any]:
     """The resolved preset a stage's command runs with.
 
@@ -91,6 +109,13 @@ def plan(suite: Suite) -> list[Stage]:
         stages.append(stage)
         return stage
 
+    digests: dict[str, str] = {}
+
+    def digest(model: str) -> str:  # each shipped model hashed once per plan
+        if model not in digests:
+            digests[model] = input_digest(model)
+        return digests[model]
+
     spec = {m.method: registry.get(m.method) for m in suite.methods}
     needs_skills = suite.skills is None and any(
         spec[m.method].needs_skills and not (spec[m.method].meta_trained and m.meta is not None) for m in suite.methods
@@ -115,6 +140,7 @@ def plan(suite: Suite) -> list[Stage]:
         extra: dict[str, Any] = {"env_kwargs": suite.kwargs_of("meta")} if suite.kwargs_of("meta") else {}
         if trains_on_skills and suite.skills is not None:
             extra["skills"] = suite.skills  # shipped skills: no skills stage to wait for
+            extra["skills_sha256"] = digest(suite.skills)
         for seed in suite.meta_seeds(method):
             metas[method.name, seed] = add(
                 "meta", f"{name}-seed{seed}",
@@ -140,12 +166,14 @@ def plan(suite: Suite) -> list[Stage]:
                             config["env_kwargs"] = suite.kwargs_of("target")
                         if method.meta is not None:
                             config["meta"] = method.meta
+                            config["meta_sha256"] = digest(method.meta)
                             deps: tuple[Stage, ...] = ()
                         else:
                             deps = (metas[method.name, suite.meta_seed_of(seed)],)
                     elif spec[method.method].needs_skills:  # a single-task method over the skills (SPiRL)
                         if suite.skills is not None:
                             config["skills"] = suite.skills
+                            config["skills_sha256"] = digest(suite.skills)
                         deps = (skills,) if skills is not None else ()  # type: ignore[assignment]
                     else:
                         deps = ()

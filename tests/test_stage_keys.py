@@ -24,3 +24,32 @@ KEYS = json.loads((Path(__file__).parent / "stage_keys.json").read_text())
 def test_stage_keys_unchanged(suite: str) -> None:
     found = [stage.dir for stage in plan(load_suite(suite))]
     assert found == KEYS[suite]
+
+
+def test_shipped_inputs_are_part_of_the_key(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stage that reads a shipped model records its checkpoint's SHA-256, so re-exporting the model
+    (same name, other weights) moves the stage to a new folder instead of reusing the old outputs."""
+    import benchmarks.stages as stages
+    from dcmrl_agent.common.checkpoint import file_digest
+    from dcmrl_agent.pretrained import resolve_run_dir
+
+    suite = load_suite("maze-evidence")
+    shipped = file_digest(Path(resolve_run_dir("pretrained:maze-skills")) / "checkpoint.pt")
+    before = plan(suite)
+    reads = [s for s in before if s.config.get("skills") == "pretrained:maze-skills"]
+    assert reads and all(s.config["skills_sha256"] == shipped for s in reads)
+    monkeypatch.setattr(stages, "input_digest", lambda model: "0" * 64)
+    after = {s.dir for s in plan(suite)}
+    assert not {s.dir for s in reads} & after  # every stage on the skills moved
+    assert {s.dir for s in before if s.kind == "meta" and s.config["method"] == "pearl"} <= after  # PEARL reads none
+
+
+def test_a_shipped_meta_training_is_part_of_the_key() -> None:
+    from dcmrl_agent.common.checkpoint import file_digest
+    from dcmrl_agent.pretrained import resolve_run_dir
+
+    trials = [s for s in plan(load_suite("maze-pretrained")) if s.config.get("meta")]
+    assert trials
+    for stage in trials:
+        path = Path(resolve_run_dir(stage.config["meta"])) / "checkpoint.pt"
+        assert stage.config["meta_sha256"] == file_digest(path)
