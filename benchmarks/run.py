@@ -89,14 +89,21 @@ class RayExecutor:
             self.ray.shutdown()
 
 
+def _stage_worker() -> None:
+    """A pool worker dies with the runner (even by ``kill -9``) and leaves Ctrl-C to it: the runner stops
+    the workers (SIGTERM, which each stage's command ends on quietly) and prints the one line."""
+    from dcmrl_envs.argtypes import ignore_interrupts_in_worker
+    from dcmrl_envs.datasets.common import die_with_parent
+
+    die_with_parent()
+    ignore_interrupts_in_worker()
+
+
 class PoolExecutor:
     """A spawn process pool whose workers are terminated, not orphaned, when the run is interrupted."""
 
     def __init__(self, workers: int) -> None:
-        from dcmrl_envs.datasets.common import die_with_parent
-
-        # a `kill -9` of the runner takes its workers (and theirs) with it
-        self.pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=die_with_parent)
+        self.pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_stage_worker)
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
         return self.pool.submit(fn, *args)

@@ -305,13 +305,17 @@ def run_stage(config: dict[str, Any], stage_dir: str, input_dirs: dict[str, str]
         shutil.rmtree(run)  # an interrupted earlier attempt: start it over
     # --resume only where there is a checkpoint to resume from (a run killed before its first one starts over)
     prog, argv = stage_command(config, stage_dir, input_dirs, threads, resume=resumable and (run / "checkpoint.pt").exists())
+    from dcmrl_envs.argtypes import QUIET_INTERRUPTS_ENV
+
     minari_dir = str((Path(input_dirs.get("dataset", stage_dir)) / "minari").resolve())
     old = _set_env("MINARI_DATASETS_PATH", minari_dir)
+    old_quiet = _set_env(QUIET_INTERRUPTS_ENV, "1")  # on Ctrl-C the runner prints the one line, not each stage
     try:
         what = {"dataset": f"dcmrl-datasets {config.get('domain')}", "skills": "pretrain-skills", "meta": "meta-train"}
         _call(envs_main if prog == "dcmrl-datasets" else agent_main, argv, what.get(kind, f"{config.get('method')} trial"))
     finally:
         _set_env("MINARI_DATASETS_PATH", old)
+        _set_env(QUIET_INTERRUPTS_ENV, old_quiet)
     return {"seconds": time.perf_counter() - t0}
 
 

@@ -234,12 +234,24 @@ class interrupts_as_exceptions:  # noqa: N801 - used as a context manager, like 
             signal.signal(signal.SIGTERM, self._old)
 
 
-def interrupt_status(prog: str, err: KeyboardInterrupt, detail: str = "") -> int:
-    """Print ``PROG: interrupted (Ctrl-C)DETAIL`` on stderr, one line; return 130 (Ctrl-C) or 143 (SIGTERM)."""
+#: set (to anything but "") in a command run as one stage of a suite: the runner prints the one line
+#: for all its stages, so the stages' commands print none of their own (:func:`say_interrupted`)
+QUIET_INTERRUPTS_ENV = "DCMRL_QUIET_INTERRUPTS"
+
+
+def say_interrupted(line: str) -> None:
+    """Print a command's interrupt line on stderr, unless it runs as a stage of a suite (:data:`QUIET_INTERRUPTS_ENV`)."""
+    import os
     import sys
 
+    if not os.environ.get(QUIET_INTERRUPTS_ENV):
+        print(line, file=sys.stderr)
+
+
+def interrupt_status(prog: str, err: KeyboardInterrupt, detail: str = "") -> int:
+    """Print ``PROG: interrupted (Ctrl-C)DETAIL`` on stderr, one line; return 130 (Ctrl-C) or 143 (SIGTERM)."""
     how = "SIGTERM" if isinstance(err, Terminated) else "Ctrl-C"
-    print(f"{prog}: interrupted ({how}){detail}", file=sys.stderr)
+    say_interrupted(f"{prog}: interrupted ({how}){detail}")
     return EXIT_SIGTERM if isinstance(err, Terminated) else EXIT_CTRL_C
 
 

@@ -70,3 +70,29 @@ def test_sigterm_stops_the_runner_with_one_line(tmp_path):
     assert proc.returncode == 143, err
     assert "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith("benchmarks.run: interrupted (SIGTERM); the same command resumes")
+
+
+def test_ctrl_c_stops_the_runner_and_its_workers_with_one_line(tmp_path):
+    """Ctrl-C in a terminal reaches the runner and every pool worker (one process group): the runner
+    alone speaks, one line, exit 130; no worker prints its own line or a traceback."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "demo"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "benchmarks.run", "maze-demo", "--out", str(out), "--workers", "2", "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not list(out.glob("*/*/run")) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    time.sleep(2.0)  # a stage's command is running in a worker
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if "interrupted" in line]
+    assert lines == [lines[-1]] and lines[0].startswith("benchmarks.run: interrupted (Ctrl-C)"), err

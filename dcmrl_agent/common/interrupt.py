@@ -16,7 +16,7 @@ import csv
 import os
 from typing import Optional
 
-from dcmrl_envs.argtypes import EXIT_CTRL_C, EXIT_SIGTERM, Terminated, interrupts_as_exceptions
+from dcmrl_envs.argtypes import EXIT_CTRL_C, EXIT_SIGTERM, Terminated, interrupts_as_exceptions, say_interrupted
 
 __all__ = ["EXIT_CTRL_C", "EXIT_SIGTERM", "Terminated", "interrupted", "interrupts_as_exceptions", "where_it_stopped"]
 
@@ -49,10 +49,9 @@ def interrupted(prog: str, err: KeyboardInterrupt, out_dir: Optional[str] = None
     """Print one line for a command stopped by Ctrl-C or SIGTERM and return its exit status (130 / 143).
 
     ``PROG: interrupted at epoch 12 (Ctrl-C); `--resume` continues from its last checkpoint`` when ``out_dir``
-    holds a checkpoint; without one, rerunning the command starts the run over.
+    holds a checkpoint; without one, rerunning the command starts the run over. Nothing is printed in a
+    suite's stage (the runner says it once for all of them).
     """
-    import sys
-
     how = "SIGTERM" if isinstance(err, Terminated) else "Ctrl-C"
     if out_dir and os.path.isfile(os.path.join(out_dir, "checkpoint.pt")):
         tail = "; `--resume` continues from its last checkpoint"
@@ -60,5 +59,5 @@ def interrupted(prog: str, err: KeyboardInterrupt, out_dir: Optional[str] = None
         tail = " before its first checkpoint; rerun the command to start over"
     else:
         tail = ""
-    print(f"{prog}: interrupted{where_it_stopped(out_dir)} ({how}){tail}", file=sys.stderr)
+    say_interrupted(f"{prog}: interrupted{where_it_stopped(out_dir)} ({how}){tail}")
     return EXIT_SIGTERM if isinstance(err, Terminated) else EXIT_CTRL_C
