@@ -173,6 +173,7 @@ RUNNER_FLAGS: dict[str, str] = {
     "--meta": "meta", "--preset": "preset", "--dataset": "dataset", "--domain": "domain", "--episodes": "episodes",
     "--condition-episodes": "condition_episodes", "--threads": "the runner's --threads", "--no-progress": "none",
     "--print-config": "none", "--env-kwargs": "env_kwargs, meta_env_kwargs, target_env_kwargs",
+    "--no-fine-tune": "method (pearl)", "--from-scratch": "method (pearl-sac)",
 }  # fmt: skip
 
 

@@ -49,6 +49,28 @@ def test_every_shipped_suite_leaves_the_runner_flags_alone():
     assert "--seed" in RUNNER_FLAGS and "--resume" in RUNNER_FLAGS
 
 
+def test_every_flag_the_runner_sets_is_refused_in_args(tmp_path):
+    """RUNNER_FLAGS is kept by hand: every flag a stage's command gets from the runner (not from the
+    method's ``args``) must be in it, or a suite could set it a second time through ``args``."""
+    from benchmarks.stages import plan, stage_command
+    from benchmarks.suite import SUITES_DIR
+
+    set_by_runner: set[str] = set()
+    for path in sorted(SUITES_DIR.glob("*.yaml")):
+        stages = plan(load_suite(str(path)))
+        by_key = {s.key: s for s in stages}
+        for stage in stages:
+            inputs = {by_key[d].kind: str(tmp_path / by_key[d].dir) for d in stage.deps}
+            _, argv = stage_command(stage.config, str(tmp_path / stage.dir), inputs, threads=1, resume=True)
+            own = argv[: len(argv) - len(stage.config.get("args", []))] if stage.kind == "meta" else argv
+            if stage.kind == "trial":  # a single-task method's args end its command line
+                own = [a for a in argv if a not in stage.config.get("args", [])]
+            set_by_runner |= {a.split("=", 1)[0] for a in own if a.startswith("--")}
+    assert set_by_runner  # the suites were read
+    missing = sorted(set_by_runner - set(RUNNER_FLAGS) - {"--dataset-id", "--overwrite"})
+    assert not missing, f"flags the runner sets but does not own in RUNNER_FLAGS: {missing}"
+
+
 def test_sigterm_stops_the_runner_with_one_line(tmp_path):
     """SIGTERM (as Ctrl-C) stops the runner and its stage workers: one line, exit 143, no traceback."""
     import signal
