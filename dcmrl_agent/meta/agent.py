@@ -218,10 +218,7 @@ def load_meta_agent(
                 f"the skills that {run_dir!r} was meta-trained with are gone from {skills_dir!r} (moved or deleted?); "
                 "pass --skills DIR with their new place"
             )
-        # shipped skills (pretrained:NAME) come with the package and change only with it; the shipped meta-learners'
-        # recorded sha256 does not match the shipped skills file (re-saved after?), so only run folders are checked
-        shipped = str(skills_dir).startswith("pretrained:")
-        if record.get("skills_sha256") and not shipped and skills_digest(skills_dir) != record["skills_sha256"]:
+        if record.get("skills_sha256") and skills_digest(skills_dir) != record["skills_sha256"]:
             raise CheckpointError(
                 f"the skills in {skills_dir!r} changed since {run_dir!r} was meta-trained with them (their checkpoint's "
                 "sha256 differs: continued or replaced?); pass --skills DIR with the original skills"

@@ -58,3 +58,32 @@ def test_pretrain_resume_on_a_regenerated_dataset_is_refused(minari_root, tmp_pa
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "dataset_sha256" in err, err
     assert os.path.exists(out / CHECKPOINT_NAME)
+
+
+def test_every_shipped_meta_model_records_its_shipped_skills():
+    """The shipped meta-learners name shipped skills and record that file's SHA-256, so loading them
+    checks the skills like any run's (no exemption for shipped models)."""
+    from dcmrl_agent.common.checkpoint import file_digest, load_config_json
+    from dcmrl_agent.pretrained import list_pretrained, resolve_run_dir
+
+    metas = [m for m in list_pretrained() if m["stage"] == "meta-train"]
+    assert metas
+    for model in metas:
+        record = load_config_json(resolve_run_dir(f"pretrained:{model['name']}"))
+        skills = resolve_run_dir(record["skills"])
+        assert record["skills_sha256"] == file_digest(os.path.join(skills, "checkpoint.pt")), model["name"]
+
+
+def test_a_meta_run_on_shipped_skills_that_changed_is_refused(tmp_path):
+    import shutil
+
+    from dcmrl_agent.pretrained import resolve_run_dir
+
+    run = tmp_path / "meta"
+    shutil.copytree(resolve_run_dir("pretrained:maze-dcmrl"), run)
+    record = json.loads((run / "config.json").read_text())
+    load_meta_agent(run)  # as shipped: the skills match
+    record["skills_sha256"] = "0" * 64  # trained on other weights of pretrained:maze-skills
+    (run / "config.json").write_text(json.dumps(record))
+    with pytest.raises(CheckpointError, match="changed since"):
+        load_meta_agent(run)
