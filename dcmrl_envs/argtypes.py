@@ -6,7 +6,7 @@ import argparse
 import errno
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn, Optional
+from typing import Any, NoReturn
 
 
 def positive_int(text: str) -> int:
@@ -151,53 +151,6 @@ def int_at_least(low: int, why: str = "") -> Callable[[str], int]:
 
     parse.__name__ = f"integer >= {low}"
     return parse
-
-
-# ----------------------------------------------------------------------- constructor arguments
-def check_flag(name: str, value: Any) -> bool:
-    """``value`` as a bool if it is one (``True`` / ``False``, numpy's too); strings such as ``"no"`` are refused.
-
-    Raises:
-        ValueError: ``name must be True or False, got 'no'``.
-    """
-    import numpy as np
-
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
-    return bool(value)
-
-
-def check_number(
-    name: str,
-    value: Any,
-    *,
-    low: Optional[float] = None,
-    high: Optional[float] = None,
-    low_open: bool = False,
-    integer: bool = False,
-) -> Any:
-    """``value`` if it is a finite number (an integer with ``integer``) in ``[low, high]`` (``(low, high]`` with
-    ``low_open``); bools and strings are refused.
-
-    Raises:
-        ValueError: ``name must be a finite number > 0, got inf``.
-    """
-    import math
-    import numbers
-
-    kind = "an integer" if integer else "a finite number"
-    if low is not None and high is not None:
-        allowed = f"{kind} in {'(' if low_open else '['}{low}, {high}]"
-    elif low is not None:
-        allowed = f"{kind} {'>' if low_open else '>='} {low}"
-    else:
-        allowed = kind
-    ok = isinstance(value, numbers.Integral if integer else numbers.Real) and not isinstance(value, bool)
-    ok = ok and math.isfinite(value)
-    ok = ok and (low is None or (value > low if low_open else value >= low)) and (high is None or value <= high)
-    if not ok:
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
-    return int(value) if integer else float(value)
 
 
 # ---------------------------------------------------------------------------- Ctrl-C and SIGTERM

@@ -82,3 +82,16 @@ def test_cli_env_kwargs_one_line(tmp_path, capsys, kwargs, needle):
     assert main(argv) == 2
     one_error_line(capsys, "dcmrl baseline pearl: error:", needle)
     assert not out.exists()
+
+
+def test_env_kwargs_and_config_fields_share_one_check():
+    """One validation layer: the env constructors' number checks are the config fields' Check."""
+    import dcmrl_agent.common.validation as agent_side
+    from dcmrl_envs.validation import Check, check_number
+
+    assert agent_side.Check is Check and agent_side.check_value.__module__ == "dcmrl_envs.validation"
+    with pytest.raises(ValueError, match=r"^width must be an integer in \[1, 4096\], got 0$"):
+        check_number("width", 0, low=1, high=4096, integer=True)
+    with pytest.raises(ValueError, match=r"^radius must be a finite number > 0, got nan$"):
+        check_number("radius", float("nan"), low=0, low_open=True)
+    assert check_number("radius", 2, low=0, low_open=True) == 2.0 and isinstance(check_number("n", 3, integer=True), int)

@@ -32,9 +32,9 @@ from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (
     KitchenEnv,
 )
 
-from dcmrl_envs.argtypes import check_flag, check_number
 from dcmrl_envs.kitchen.families import family_names, family_tasks
 from dcmrl_envs.tasks import KITCHEN_SUBTASKS, KitchenTask, TaskFamilyMixin
+from dcmrl_envs.validation import check_flag, check_number
 
 OBS_DIM = 59
 ACTION_DIM = 9

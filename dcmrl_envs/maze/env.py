@@ -25,7 +25,6 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from dcmrl_envs.argtypes import check_flag, check_number
 from dcmrl_envs.maze import families as fam
 from dcmrl_envs.maze.layout import (
     PAPER_LAYOUT_SEED,
@@ -38,6 +37,7 @@ from dcmrl_envs.maze.layout import (
     sample_layout,
 )
 from dcmrl_envs.tasks import MazeTask, TaskFamilyMixin
+from dcmrl_envs.validation import check_flag, check_number
 
 REWARD_TYPES = ("sparse", "dense", "distance")
 #: the most pixels per maze cell in a rendered frame (a 22 x 22 maze at 256 px is a 5632-pixel square)
