@@ -40,24 +40,13 @@ import numpy as np
 import torch
 
 from dcmrl_agent.common.collect import EpisodeResult, collect_episodes
-from dcmrl_agent.common.config import ConfigError, lookup_preset
+from dcmrl_agent.common.config import ConfigError, lookup_preset, with_counts
 from dcmrl_agent.common.envs import FixedTask, domain_of_env, make_env
 from dcmrl_agent.common.nets import fast_adam_kwargs, polyak_update_
 from dcmrl_agent.common.run import EpisodeLog, Run, adapt_record
 from dcmrl_agent.common.utils import EPISODE_FIELDS as BASE_EPISODE_FIELDS
 from dcmrl_agent.common.utils import resolve_device
-from dcmrl_agent.common.validation import (
-    BATCH,
-    BUFFER,
-    FINITE,
-    LR,
-    STEPS,
-    Checks,
-    between,
-    non_negative,
-    one_of,
-    validate,
-)  # fmt: skip
+from dcmrl_agent.common.validation import STEPS, CheckedConfig, Checks, between, non_negative
 from dcmrl_agent.meta.actor_critic import actor_critic_losses
 from dcmrl_agent.meta.agent import MetaAgent, load_meta_agent
 from dcmrl_agent.meta.buffers import episode_features
@@ -71,7 +60,7 @@ RESUME_KEYS = ("agent", "optimizer", "log_kl_coef", "buffer", "context", "episod
 
 
 @dataclass(frozen=True)
-class AdaptConfig:
+class AdaptConfig(CheckedConfig):
     """Meta-test settings: conditioning, then KL-regularised SAC fine-tuning on one target task."""
 
     domain: str = "maze"
@@ -112,14 +101,8 @@ class AdaptConfig:
     checkpoint_every: int = 10
 
     CHECKS: ClassVar[Checks] = {
-        "domain": one_of("maze", "kitchen"), "condition_episodes": between(0, 10_000_000), "episodes": between(0, 10_000_000),
-        "context_transitions": STEPS, "max_episode_steps": STEPS, "target_kl": FINITE, "kl_clip": non_negative(),
-        "init_kl_coef": non_negative(), "learning_starts": STEPS, "lr": LR, "batch_size": BATCH, "buffer_size": BUFFER,
-        "gradient_steps": between(0, 10_000), "checkpoint_every": between(1, 10_000_000),
+        "context_transitions": STEPS, "init_kl_coef": non_negative(), "gradient_steps": between(0, 10_000),
     }  # fmt: skip
-
-    def __post_init__(self) -> None:
-        validate(self)
 
 
 def _adapt_paper(domain: str) -> AdaptConfig:
@@ -350,14 +333,4 @@ def adapt(
 
 def adapt_config_from(preset_name: str, domain: str, condition_episodes: Optional[int], episodes: Optional[int]) -> AdaptConfig:
     """The preset with the CLI's ``--condition-episodes`` / ``--episodes`` applied."""
-    config = adapt_preset(preset_name, domain)
-    changes: dict[str, Any] = {}
-    if condition_episodes is not None:
-        if condition_episodes < 0:
-            raise ConfigError(f"--condition-episodes must be >= 0, got {condition_episodes}")
-        changes["condition_episodes"] = condition_episodes
-    if episodes is not None:
-        if episodes < 0:
-            raise ConfigError(f"--episodes must be >= 0, got {episodes}")
-        changes["episodes"] = episodes
-    return dataclasses.replace(config, **changes)
+    return with_counts(adapt_preset(preset_name, domain), condition_episodes=condition_episodes, episodes=episodes)

@@ -24,29 +24,19 @@ from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, Literal, Optional, TypeVar, Union
 
 from dcmrl_agent.common.validation import (
-    BATCH,
-    BUFFER,
     DEPTH,
-    DISCOUNT,
+    DOMAINS,
     EPISODES,
-    FINITE,
-    LOG_STD,
-    LR,
     STEPS,
-    TAU,
     UNIT,
     WIDTH,
+    CheckedConfig,
     Checks,
-    Relations,
     between,
-    less_than,
     non_negative,
-    one_of,
     positive,
-    validate,
-)  # fmt: skip
+)
 
-DOMAINS: tuple[str, ...] = ("maze", "kitchen")
 PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")
 
 
@@ -55,7 +45,7 @@ class ConfigError(ValueError):
 
 
 @dataclass(frozen=True)
-class SkillConfig:
+class SkillConfig(CheckedConfig):
     """Skill pre-training (SPiRL-style, closed-loop skill policy) on an offline dataset."""
 
     domain: str = "maze"
@@ -102,21 +92,15 @@ class SkillConfig:
     grad_clip: float = 0.0
 
     CHECKS: ClassVar[Checks] = {
-        "domain": one_of(*DOMAINS), "obs_dim": between(1, 4096), "action_dim": between(1, 4096), "horizon": between(1, 1000),
-        "latent_dim": between(1, 1024), "encoder_hidden": WIDTH, "policy_hidden": WIDTH, "policy_layers": DEPTH,
-        "prior_hidden": WIDTH, "prior_layers": DEPTH, "beta": non_negative(), "lr": LR, "batch_size": BATCH,
+        "obs_dim": between(1, 4096), "action_dim": between(1, 4096), "horizon": between(1, 1000), "policy_hidden": WIDTH,
+        "policy_layers": DEPTH, "prior_hidden": WIDTH, "prior_layers": DEPTH, "beta": non_negative(),
         "epochs": positive(1e7), "steps_per_epoch": STEPS, "val_fraction": UNIT, "eval_every": between(1, 1e9),
-        "val_chunks": between(0, 10_000_000), "checkpoint_every": between(1, 1e9), "log_std_min": LOG_STD,
-        "log_std_max": LOG_STD, "grad_clip": non_negative(),
+        "val_chunks": between(0, 10_000_000), "checkpoint_every": between(1, 1e9), "grad_clip": non_negative(),
     }  # fmt: skip
-    RELATIONS: ClassVar[Relations] = (less_than("log_std_min", "log_std_max"),)
-
-    def __post_init__(self) -> None:
-        validate(self)
 
 
 @dataclass(frozen=True)
-class SACConfig:
+class SACConfig(CheckedConfig):
     """KL-regularised soft actor-critic over skills (SPiRL / SiMPL high level), or over raw actions."""
 
     #: hidden layer sizes of the Gaussian policy and of each Q-function
@@ -152,20 +136,11 @@ class SACConfig:
     log_std_min: float = -10.0
     log_std_max: float = 2.0
 
-    CHECKS: ClassVar[Checks] = {
-        "hidden_sizes": WIDTH, "lr": LR, "gamma": DISCOUNT, "tau": TAU, "batch_size": BATCH, "buffer_size": BUFFER,
-        "learning_starts": STEPS, "gradient_steps": between(1, 10_000), "n_critics": between(1, 100),
-        "target_kl": FINITE, "init_kl_coef": positive(), "kl_clip": non_negative(), "log_std_min": LOG_STD,
-        "log_std_max": LOG_STD,
-    }  # fmt: skip
-    RELATIONS: ClassVar[Relations] = (less_than("log_std_min", "log_std_max"),)
-
-    def __post_init__(self) -> None:
-        validate(self)
+    CHECKS: ClassVar[Checks] = {"gradient_steps": between(1, 10_000)}
 
 
 @dataclass(frozen=True)
-class BaselineConfig:
+class BaselineConfig(CheckedConfig):
     """Settings of ``dcmrl baseline {spirl,sac}``: the RL loop around the agent."""
 
     #: the low-level learner of ``baseline sac`` (SB3's SAC reads the sizes, learning rate, buffer,
@@ -180,10 +155,8 @@ class BaselineConfig:
     #: cap on low-level steps per episode (0 = the env's own time limit)
     max_episode_steps: int = 0
 
-    CHECKS: ClassVar[Checks] = {"latent_bound": positive(1e6), "episodes": EPISODES, "max_episode_steps": STEPS}
-
-    def __post_init__(self) -> None:
-        validate(self)
+    # training episodes: at least one (the meta-test configs' ``episodes`` may be 0)
+    CHECKS: ClassVar[Checks] = {"episodes": EPISODES}
 
 
 _C = TypeVar("_C", SkillConfig, SACConfig, BaselineConfig)
@@ -296,6 +269,21 @@ def lookup_preset(table: Mapping[str, Callable[[str], _T]], kind: str, name: str
     if name not in table:
         raise ConfigError(f"unknown preset {name!r} for {kind}; known presets: {', '.join(table)}")
     return table[name](domain)
+
+
+def with_counts(config: _T, **counts: Optional[int]) -> _T:
+    """``config`` with the CLI's count flags that were given (not ``None``) applied: ``with_counts(c, epochs=5)``.
+
+    Raises:
+        ConfigError: a count below 0, as ``--NAME must be >= 0`` (``condition_episodes``: ``--condition-episodes``).
+    """
+    changes: dict[str, int] = {}
+    for name, value in counts.items():
+        if value is not None:
+            if value < 0:
+                raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
+            changes[name] = value
+    return dataclasses.replace(config, **changes) if changes else config  # type: ignore[type-var]
 
 
 def skill_preset(name: str, domain: str = "maze") -> SkillConfig:

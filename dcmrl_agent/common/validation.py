@@ -38,11 +38,12 @@ import re
 import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, ClassVar, Optional
 
 __all__ = [
-    "Check", "Checks", "Relation", "Relations", "ValidationError", "between", "check_value", "less_than", "non_negative",
-    "one_of", "positive", "validate", "FINITE", "WIDTH", "DEPTH", "BATCH", "BUFFER", "EPISODES", "STEPS", "UNIT", "DISCOUNT", "TAU",
+    "Check", "Checks", "CheckedConfig", "Relation", "Relations", "ValidationError", "between", "check_value", "less_than",
+    "non_negative", "one_of", "positive", "validate", "FINITE", "WIDTH", "DEPTH", "BATCH", "BUFFER", "EPISODES", "STEPS",
+    "UNIT", "DISCOUNT", "TAU", "DOMAINS", "FIELD_CHECKS", "FIELD_RELATIONS",
 ]  # fmt: skip
 
 
@@ -170,6 +171,55 @@ FINITE = Check()
 LR = positive(10.0)
 #: a log-std clamp
 LOG_STD = between(-100, 100)
+
+#: the env domains a config may name
+DOMAINS: tuple[str, ...] = ("maze", "kitchen")
+
+#: the check of every field that means the same in each config class that has it (a field named ``gamma``
+#: is a discount wherever it stands); :class:`CheckedConfig` fills a class's ``CHECKS`` from it, and a
+#: class's own entry wins where its field of that name means something else (``SkillConfig.epochs`` is a
+#: float, ``PearlAdaptConfig.lr`` takes 0 for "the meta-training one")
+FIELD_CHECKS: Mapping[str, Check] = {
+    # the task family and its episodes
+    "domain": one_of(*DOMAINS), "tasks": between(0, 100_000), "max_episode_steps": STEPS,
+    "condition_episodes": between(0, 10_000_000), "episodes": between(0, 10_000_000),
+    # the networks
+    "latent_dim": between(1, 1024), "latent_bound": positive(1e6), "hidden_sizes": WIDTH, "encoder_hidden": WIDTH,
+    "n_critics": between(1, 100), "log_std_min": LOG_STD, "log_std_max": LOG_STD,
+    # the learner
+    "lr": LR, "gamma": DISCOUNT, "tau": TAU, "kl_clip": non_negative(), "target_kl": FINITE, "init_kl_coef": positive(),
+    "batch_size": BATCH, "batch_per_task": BATCH, "buffer_size": BUFFER, "learning_starts": STEPS,
+    # the loop
+    "epochs": EPISODES, "prior_episodes": between(0, 10_000), "posterior_episodes": between(0, 10_000),
+    "updates_per_epoch": between(0, 10_000_000), "reuse_rate": positive(1e6), "checkpoint_every": between(1, 10_000_000),
+}  # fmt: skip
+
+#: the relations every config class holds that has all of their fields
+FIELD_RELATIONS: Sequence[tuple[tuple[str, ...], Relation]] = (
+    (("log_std_min", "log_std_max"), less_than("log_std_min", "log_std_max")),
+)
+
+
+class CheckedConfig:
+    """The base of the frozen config dataclasses: built however, a config is checked (:func:`validate`).
+
+    A subclass declares in ``CHECKS`` only what its own fields allow beyond :data:`FIELD_CHECKS` (or where a
+    field of a shared name allows something else), and in ``RELATIONS`` only its own relations; on the
+    subclass, ``CHECKS`` and ``RELATIONS`` then hold all of them, the shared ones first.
+    """
+
+    CHECKS: ClassVar[Checks] = {}
+    RELATIONS: ClassVar[Relations] = ()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        names = {n: None for c in reversed(cls.__mro__) for n in vars(c).get("__annotations__", {})}
+        own_checks, own_relations = vars(cls).get("CHECKS", {}), vars(cls).get("RELATIONS", ())
+        cls.CHECKS = {**{n: FIELD_CHECKS[n] for n in names if n in FIELD_CHECKS}, **own_checks}
+        cls.RELATIONS = (*(r for needs, r in FIELD_RELATIONS if all(n in names for n in needs)), *own_relations)
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 _HINTS: dict[type, dict[str, Any]] = {}
 

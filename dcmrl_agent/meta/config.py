@@ -6,28 +6,19 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, Optional
 
-from dcmrl_agent.common.config import DOMAINS, ConfigError, lookup_preset
+from dcmrl_agent.common.config import ConfigError, lookup_preset
 from dcmrl_agent.common.validation import (
-    BATCH,
-    BUFFER,
     DEPTH,
-    DISCOUNT,
-    EPISODES,
     FINITE,
-    LOG_STD,
-    LR,
     STEPS,
-    TAU,
     WIDTH,
+    CheckedConfig,
     Checks,
     Relations,
     between,
-    less_than,
     non_negative,
-    one_of,
     positive,
-    validate,
-)  # fmt: skip
+)
 
 #: the most codes a codebook may have (each code is a Gaussian matched against every input)
 MAX_CODES = 65_536
@@ -37,7 +28,7 @@ STAGE = "meta-train"
 
 # ------------------------------------------------------------------------------------------ config
 @dataclass(frozen=True)
-class MetaConfig:
+class MetaConfig(CheckedConfig):
     """Meta-training settings (SiMPL + DCMRL). Sizes per task unless said otherwise."""
 
     domain: str = "maze"
@@ -191,35 +182,26 @@ class MetaConfig:
     skill_code_frame: Literal["prior", "absolute"] = "prior"
 
     CHECKS: ClassVar[Checks] = {
-        "domain": one_of(*DOMAINS), "tasks": between(0, 100_000), "max_episode_steps": STEPS, "latent_bound": positive(1e6),
-        "context_dim": between(1, 1024), "encoder_hidden": WIDTH, "encoder_layers": DEPTH, "encoder_heads": between(1, 256),
-        "encoder_inducing": between(1, 65_536), "hidden_sizes": WIDTH, "n_critics": between(1, 100), "lr": LR,
-        "gamma": DISCOUNT, "tau": TAU, "kl_clip": non_negative(), "log_std_min": LOG_STD, "log_std_max": LOG_STD,
-        "enc_prior_coef": positive(), "enc_post_coef": positive(), "enc_prior_target": FINITE,
-        "enc_post_target": FINITE, "policy_prior_coef": positive(), "policy_post_coef": positive(),
-        "policy_prior_target": FINITE, "policy_post_target": FINITE,
+        "context_dim": between(1, 1024), "encoder_layers": DEPTH, "encoder_heads": between(1, 256),
+        "encoder_inducing": between(1, 65_536), "enc_prior_coef": positive(), "enc_post_coef": positive(),
+        "enc_prior_target": FINITE, "enc_post_target": FINITE, "policy_prior_coef": positive(),
+        "policy_post_coef": positive(), "policy_prior_target": FINITE, "policy_post_target": FINITE,
         "prior_transitions": between(1, 1_000_000), "posterior_transitions": between(1, 1_000_000),
         "prior_tasks_per_update": between(0, 100_000), "posterior_tasks_per_update": between(1, 100_000),
-        "batch_per_task": BATCH, "buffer_size": BUFFER, "encoder_buffer": between(0, 100_000_000),
-        "encoder_episodes": between(0, 10_000_000), "epochs": EPISODES, "warmup_encoder_transitions": STEPS,
-        "warmup_ac_transitions": STEPS, "warmup_episodes": between(0, 10_000_000), "prior_episodes": between(0, 10_000),
-        "posterior_episodes": between(0, 10_000), "updates_per_epoch": between(0, 10_000_000),
-        "reuse_rate": positive(1e6), "checkpoint_every": between(1, 10_000_000), "probe_sets": between(0, 10_000),
-        "contrastive_weight": non_negative(), "contrastive_margin": non_negative(), "contrastive_anchors": between(0, 100_000),
-        "contrastive_pool": between(0, 1_000_000), "contrastive_set": between(0, 1_000_000),
-        "contrastive_negatives": between(0, 100_000), "contrastive_batch": between(0, 1_000_000),
-        "contrastive_segment": between(0, 1_000_000), "contrastive_subsample": between(0, 1_000_000),
+        "encoder_buffer": between(0, 100_000_000), "encoder_episodes": between(0, 10_000_000),
+        "warmup_encoder_transitions": STEPS, "warmup_ac_transitions": STEPS, "warmup_episodes": between(0, 10_000_000),
+        "probe_sets": between(0, 10_000), "contrastive_weight": non_negative(), "contrastive_margin": non_negative(),
+        "contrastive_anchors": between(0, 100_000), "contrastive_pool": between(0, 1_000_000),
+        "contrastive_set": between(0, 1_000_000), "contrastive_negatives": between(0, 100_000),
+        "contrastive_batch": between(0, 1_000_000), "contrastive_segment": between(0, 1_000_000),
+        "contrastive_subsample": between(0, 1_000_000),
         "context_codes": between(0, MAX_CODES, why="0 = no GQ-VAE there"), "skill_codes": between(0, MAX_CODES, why="0 = no GQ-VAE there"),
         "gq_mu": non_negative(), "context_gq_weight": non_negative(), "skill_gq_weight": non_negative(),
         "gq_decoder_hidden": WIDTH, "context_commitment_weight": non_negative(), "skill_commitment_weight": non_negative(),
     }  # fmt: skip
     RELATIONS: ClassVar[Relations] = (
-        less_than("log_std_min", "log_std_max"),
         ("encoder_hidden divisible by encoder_heads", lambda c: c.encoder_hidden % c.encoder_heads == 0),
     )
-
-    def __post_init__(self) -> None:
-        validate(self)
 
     @property
     def has_context_gq(self) -> bool:

@@ -8,37 +8,18 @@ from typing import ClassVar, Optional
 
 from dcmrl_agent.common.config import (
     BaselineConfig,
-    ConfigError,
     baseline_preset,
     lookup_preset,
+    with_counts,
 )
-from dcmrl_agent.common.validation import (
-    BATCH,
-    BUFFER,
-    DISCOUNT,
-    EPISODES,
-    FINITE,
-    LOG_STD,
-    LR,
-    STEPS,
-    TAU,
-    WIDTH,
-    Checks,
-    Relations,
-    between,
-    less_than,
-    non_negative,
-    one_of,
-    positive,
-    validate,
-)  # fmt: skip
+from dcmrl_agent.common.validation import FINITE, STEPS, CheckedConfig, Checks, between, non_negative, positive
 
 STAGE = "baseline-mtrl"
 
 
 # ------------------------------------------------------------------------------------------ config
 @dataclass(frozen=True)
-class MTRLConfig:
+class MTRLConfig(CheckedConfig):
     """MTRL settings. The networks' sizes follow SPiRL's preset, so its learner can start from the shared policy."""
 
     domain: str = "maze"
@@ -84,19 +65,10 @@ class MTRLConfig:
     checkpoint_every: int = 10
 
     CHECKS: ClassVar[Checks] = {
-        "domain": one_of("maze", "kitchen"), "tasks": between(0, 100_000), "max_episode_steps": STEPS,
-        "latent_bound": positive(1e6), "hidden_sizes": WIDTH, "n_critics": between(1, 100), "lr": LR, "gamma": DISCOUNT,
-        "tau": TAU, "kl_clip": non_negative(), "log_std_min": LOG_STD, "log_std_max": LOG_STD, "target_kl": FINITE,
-        "init_kl_coef": positive(), "prior_target_kl": FINITE, "init_prior_kl_coef": positive(),
-        "distill_weight": non_negative(), "batch_per_task": BATCH, "buffer_size": BUFFER, "epochs": EPISODES,
+        "prior_target_kl": FINITE, "init_prior_kl_coef": positive(), "distill_weight": non_negative(),
         "warmup_episodes": between(1, 10_000_000), "prior_fit_steps": STEPS, "episodes_per_epoch": between(1, 10_000),
-        "updates_per_epoch": between(0, 10_000_000), "reuse_rate": positive(1e6), "eval_every": between(0, 10_000_000),
-        "checkpoint_every": between(1, 10_000_000),
+        "eval_every": between(0, 10_000_000),
     }  # fmt: skip
-    RELATIONS: ClassVar[Relations] = (less_than("log_std_min", "log_std_max"),)
-
-    def __post_init__(self) -> None:
-        validate(self)
 
 
 def _from_spirl(config: MTRLConfig, spirl: BaselineConfig) -> MTRLConfig:
@@ -145,12 +117,8 @@ def mtrl_preset(name: str, domain: str = "maze") -> MTRLConfig:
 
 
 def mtrl_config_from(preset: str, domain: str, epochs: Optional[int] = None) -> MTRLConfig:
-    config = mtrl_preset(preset, domain)
-    if epochs is not None:
-        if epochs < 0:
-            raise ConfigError(f"--epochs must be >= 0, got {epochs}")
-        config = dataclasses.replace(config, epochs=epochs)
-    return config
+    """The preset with the CLI's ``--epochs`` applied."""
+    return with_counts(mtrl_preset(preset, domain), epochs=epochs)
 
 
 

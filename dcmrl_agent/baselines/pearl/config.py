@@ -7,33 +7,15 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, Optional
 
-from dcmrl_agent.common.config import ConfigError, lookup_preset
-from dcmrl_agent.common.validation import (
-    BATCH,
-    BUFFER,
-    DISCOUNT,
-    EPISODES,
-    LOG_STD,
-    LR,
-    STEPS,
-    TAU,
-    WIDTH,
-    Checks,
-    Relations,
-    between,
-    less_than,
-    non_negative,
-    one_of,
-    positive,
-    validate,
-)  # fmt: skip
+from dcmrl_agent.common.config import ConfigError, lookup_preset, with_counts
+from dcmrl_agent.common.validation import BUFFER, STEPS, CheckedConfig, Checks, between, non_negative, positive
 
 STAGE = "baseline-pearl"
 
 
 # ------------------------------------------------------------------------------------------ config
 @dataclass(frozen=True)
-class PearlConfig:
+class PearlConfig(CheckedConfig):
     """PEARL meta-training settings (oyster's defaults unless said otherwise)."""
 
     domain: str = "maze"
@@ -90,19 +72,10 @@ class PearlConfig:
     checkpoint_every: int = 10
 
     CHECKS: ClassVar[Checks] = {
-        "domain": one_of("maze", "kitchen"), "tasks": between(0, 100_000), "max_episode_steps": STEPS,
-        "latent_dim": between(1, 1024), "encoder_hidden": WIDTH, "hidden_sizes": WIDTH, "n_critics": between(1, 100),
-        "lr": LR, "gamma": DISCOUNT, "tau": TAU, "reward_scale": positive(), "kl_weight": non_negative(),
-        "init_temperature": positive(), "log_std_min": LOG_STD, "log_std_max": LOG_STD, "meta_batch": between(1, 100_000),
-        "batch_size": BATCH, "context_batch": between(1, 1_000_000), "buffer_size": BUFFER,
-        "encoder_buffer_size": BUFFER, "epochs": EPISODES, "initial_episodes": between(0, 10_000_000),
-        "tasks_per_epoch": between(1, 100_000), "prior_episodes": between(0, 10_000), "posterior_episodes": between(0, 10_000),
-        "updates_per_epoch": between(0, 10_000_000), "checkpoint_every": between(1, 10_000_000),
+        "reward_scale": positive(), "kl_weight": non_negative(), "init_temperature": positive(),
+        "meta_batch": between(1, 100_000), "context_batch": between(1, 1_000_000), "encoder_buffer_size": BUFFER,
+        "initial_episodes": between(0, 10_000_000), "tasks_per_epoch": between(1, 100_000),
     }  # fmt: skip
-    RELATIONS: ClassVar[Relations] = (less_than("log_std_min", "log_std_max"),)
-
-    def __post_init__(self) -> None:
-        validate(self)
 
 
 def _pearl_paper(domain: str) -> PearlConfig:
@@ -164,18 +137,13 @@ def pearl_preset(name: str, domain: str = "maze") -> PearlConfig:
 
 def pearl_config_from(preset: str, domain: str, epochs: Optional[int] = None) -> PearlConfig:
     """The preset with the CLI's ``--epochs`` applied."""
-    config = pearl_preset(preset, domain)
-    if epochs is not None:
-        if epochs < 0:
-            raise ConfigError(f"--epochs must be >= 0, got {epochs}")
-        config = dataclasses.replace(config, epochs=epochs)
-    return config
+    return with_counts(pearl_preset(preset, domain), epochs=epochs)
 
 
 
 # ------------------------------------------------------------------------------------ meta-test config
 @dataclass(frozen=True)
-class PearlAdaptConfig:
+class PearlAdaptConfig(CheckedConfig):
     """Meta-test settings of PEARL / PEARL-ft (and of the from-scratch SAC control)."""
 
     domain: str = "maze"
@@ -204,14 +172,8 @@ class PearlAdaptConfig:
     checkpoint_every: int = 10
 
     CHECKS: ClassVar[Checks] = {
-        "domain": one_of("maze", "kitchen"), "condition_episodes": between(0, 10_000_000), "episodes": between(0, 10_000_000),
-        "max_episode_steps": STEPS, "posterior_transitions": STEPS, "batch_size": BATCH, "buffer_size": BUFFER,
-        "updates_per_step": non_negative(1000), "learning_starts": STEPS, "lr": positive(10.0, zero=True),
-        "checkpoint_every": between(1, 10_000_000),
+        "posterior_transitions": STEPS, "updates_per_step": non_negative(1000), "lr": positive(10.0, zero=True),
     }  # fmt: skip
-
-    def __post_init__(self) -> None:
-        validate(self)
 
 
 def _adapt_paper(domain: str) -> PearlAdaptConfig:
@@ -257,13 +219,8 @@ def pearl_adapt_config_from(
     fine_tune: bool = True, from_scratch: bool = False,
 ) -> PearlAdaptConfig:  # fmt: skip
     """The preset with the CLI's ``--condition-episodes`` / ``--episodes`` / ``--no-fine-tune`` / ``--from-scratch``."""
-    config = pearl_adapt_preset(preset, domain)
+    config = with_counts(pearl_adapt_preset(preset, domain), condition_episodes=condition_episodes, episodes=episodes)
     changes: dict[str, Any] = {"fine_tune": fine_tune or from_scratch, "from_scratch": from_scratch}
-    for name, value in (("condition_episodes", condition_episodes), ("episodes", episodes)):
-        if value is not None:
-            if value < 0:
-                raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
-            changes[name] = value
     if from_scratch:
         if not fine_tune:
             raise ConfigError("--from-scratch trains SAC from scratch; it cannot be combined with --no-fine-tune")
