@@ -443,6 +443,42 @@ NAMESPACE_METADATA = {
 }
 
 
+def generate_dataset(
+    cfg: Any,
+    dataset_id: str,
+    generate: Callable[..., tuple[list[Episode], GenerationSummary]],
+    extra_metadata: Callable[[list[Episode]], dict[str, Any]],
+    *,
+    workers: int,
+    overwrite: bool,
+    progress: bool,
+    **about: Any,
+) -> tuple[Path, GenerationSummary]:
+    """Every generator's ``generate_*_dataset``: refuse an existing ``dataset_id`` before generating, generate
+    the episodes of ``cfg`` (``generate(cfg, workers=, progress=)``), write them (:func:`write_minari_dataset`)
+    with ``cfg``'s env ids and fields, the generator's ``about`` (``description``, ``algorithm_name``,
+    ``code_permalink``, ``generator``, ``domain``) and ``extra_metadata(episodes)``; returns the folder and the summary.
+
+    Raises:
+        FileExistsError: ``dataset_id`` exists and ``overwrite`` is False (checked before generating).
+    """
+    check_writable(dataset_id, overwrite)
+    episodes, summary = generate(cfg, workers=workers, progress=progress)
+    path = write_minari_dataset(
+        dataset_id,
+        episodes,
+        env_id=cfg.env_id,
+        eval_env_id=cfg.eval_env_id,
+        config=dataclasses.asdict(cfg),
+        summary=summary,
+        workers=workers,
+        extra_metadata=extra_metadata(episodes),
+        overwrite=overwrite,
+        **about,
+    )
+    return path, summary
+
+
 def _describe_namespace(path: Path, namespace: str) -> None:
     """Fill the ``dcmrl`` namespace's metadata when Minari left it empty (other namespaces are left alone)."""
     if namespace != "dcmrl":

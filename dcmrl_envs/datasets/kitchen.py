@@ -12,7 +12,6 @@ actually completed.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import itertools
 import json
@@ -26,10 +25,9 @@ from dcmrl_envs.datasets.common import (
     Episode,
     GenerationSummary,
     check_episode_arrays,
-    check_writable,
     collect_episodes,
     episode_rng,
-    write_minari_dataset,
+    generate_dataset,
 )
 from dcmrl_envs.tasks import KITCHEN_SUBTASKS
 
@@ -163,34 +161,34 @@ def generate_kitchen_dataset(
     Raises:
         FileExistsError: ``dataset_id`` exists and ``overwrite`` is False (checked before generating).
     """
-    check_writable(dataset_id, overwrite)
-    episodes, summary = generate_kitchen_episodes(cfg, workers=workers, progress=progress)
-    counts = np.zeros((len(KITCHEN_SUBTASKS), 4), dtype=int)
-    for ep in episodes:
-        for position, sid in enumerate(ep.metadata["ordering_ids"]):
-            counts[sid, position] += 1
-    path = write_minari_dataset(
+    return generate_dataset(
+        cfg,
         dataset_id,
-        episodes,
-        env_id=cfg.env_id,
-        eval_env_id=cfg.eval_env_id,
+        generate_kitchen_episodes,
+        _kitchen_metadata,
+        workers=workers,
+        overwrite=overwrite,
+        progress=progress,
         description=DESCRIPTION,
         algorithm_name="scripted closed-loop expert (operational-space control) + Gaussian action noise",
         code_permalink="dcmrl_envs/datasets/kitchen.py (dcmrl package)",
         generator=GENERATOR_NAME,
         domain="kitchen",
-        config=dataclasses.asdict(cfg),
-        summary=summary,
-        workers=workers,
-        extra_metadata={
-            "subtasks": list(KITCHEN_SUBTASKS),
-            "excluded_orderings": "the 10 orderings of DCMRLKitchen-target-v0",
-            "mean_subtasks_completed": float(np.mean([ep.metadata["n_completed"] for ep in episodes])),
-            "ordering_position_counts": counts.tolist(),
-        },
-        overwrite=overwrite,
     )
-    return path, summary
+
+
+def _kitchen_metadata(episodes: list[Episode]) -> dict[str, Any]:
+    """The kitchen dataset's own metadata: its subtasks, the excluded orderings, how often each subtask comes where."""
+    counts = np.zeros((len(KITCHEN_SUBTASKS), 4), dtype=int)
+    for ep in episodes:
+        for position, sid in enumerate(ep.metadata["ordering_ids"]):
+            counts[sid, position] += 1
+    return {
+        "subtasks": list(KITCHEN_SUBTASKS),
+        "excluded_orderings": "the 10 orderings of DCMRLKitchen-target-v0",
+        "mean_subtasks_completed": float(np.mean([ep.metadata["n_completed"] for ep in episodes])),
+        "ordering_position_counts": counts.tolist(),
+    }
 
 
 # ---------------------------------------------------------------------------------------------- checks
@@ -277,7 +275,7 @@ def check_kitchen_dataset(dataset: Any, min_success_rate: float = 0.8, max_joint
 # ---------------------------------------------------------------------------------------------- picture
 def plot_kitchen_dataset(dataset: Any, out: Path) -> Path:
     """Subtask frequency by position in the ordering, and completion rate by subtask; saves a PNG."""
-    from dcmrl_envs.maze.plot import pyplot
+    from dcmrl_envs.maze.plot import pyplot, save_figure
 
     plt = pyplot()
     n = len(KITCHEN_SUBTASKS)
@@ -315,9 +313,4 @@ def plot_kitchen_dataset(dataset: Any, out: Path) -> Path:
     ax3.set_ylabel("episodes")
     ax3.set_title(f"{len(n_done)} episodes")
     fig.suptitle(dataset.spec.dataset_id)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -12,7 +12,6 @@ target task's success disc and the data holds no demonstration of a target task.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,10 +23,9 @@ from dcmrl_envs.datasets.common import (
     Episode,
     GenerationSummary,
     check_episode_arrays,
-    check_writable,
     collect_episodes,
     episode_rng,
-    write_minari_dataset,
+    generate_dataset,
 )
 from dcmrl_envs.maze.env import DCMRLMazeEnv
 from dcmrl_envs.maze.families import family_goals, family_names, paper_start, paper_success_radius
@@ -221,29 +219,24 @@ def generate_maze_dataset(
     Raises:
         FileExistsError: ``dataset_id`` exists and ``overwrite`` is False (checked before generating).
     """
-    check_writable(dataset_id, overwrite)
-    episodes, summary = generate_maze_episodes(cfg, workers=workers, progress=progress)
-    path = write_minari_dataset(
+    return generate_dataset(
+        cfg,
         dataset_id,
-        episodes,
-        env_id=cfg.env_id,
-        eval_env_id=cfg.eval_env_id,
+        generate_maze_episodes,
+        lambda episodes: {
+            "excluded_families": list(cfg.exclude_families),
+            "excluded_goals": excluded_goals(cfg).tolist(),
+            "exclusion_radius": cfg.exclusion_radius,
+        },
+        workers=workers,
+        overwrite=overwrite,
+        progress=progress,
         description=DESCRIPTION,
         algorithm_name="BFS grid planner + PD waypoint controller + Gaussian action noise",
         code_permalink="dcmrl_envs/datasets/maze.py (dcmrl package)",
         generator=GENERATOR_NAME,
         domain="maze",
-        config=dataclasses.asdict(cfg),
-        summary=summary,
-        workers=workers,
-        extra_metadata={
-            "excluded_families": list(cfg.exclude_families),
-            "excluded_goals": excluded_goals(cfg).tolist(),
-            "exclusion_radius": cfg.exclusion_radius,
-        },
-        overwrite=overwrite,
     )
-    return path, summary
 
 
 # ---------------------------------------------------------------------------------------------- checks
@@ -325,7 +318,7 @@ def target_visits(dataset: Any) -> tuple[int, int, int]:
 # ---------------------------------------------------------------------------------------------- picture
 def plot_maze_dataset(dataset: Any, out: Path, trajectories: int = 30, seed: int = 0) -> Path:
     """Coverage heat map (visits per cell, log scale) beside a sample of trajectories; saves a PNG."""
-    from dcmrl_envs.maze.plot import draw_goals, draw_layout, pyplot
+    from dcmrl_envs.maze.plot import draw_goals, draw_layout, pyplot, save_figure
 
     plt = pyplot()
     env = dataset.recover_environment()
@@ -358,9 +351,4 @@ def plot_maze_dataset(dataset: Any, out: Path, trajectories: int = 30, seed: int
         ax2.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, frameon=False)
     ax2.set_title(f"{min(trajectories, len(episodes))} of {len(episodes)} episodes")
     fig.suptitle(dataset.spec.dataset_id)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Optional
 
 import numpy as np
@@ -35,6 +37,16 @@ def pyplot():
     except ImportError as err:  # pragma: no cover - depends on the install
         raise ImportError("plotting needs matplotlib: pip install 'dcmrl[viz]'") from err
     return plt
+
+
+def save_figure(fig: Figure, out: str | os.PathLike[str], dpi: int = 110) -> Path:
+    """Lay ``fig`` out, save it as ``out`` (its folder made) and close it; returns ``out`` as a path."""
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    pyplot().close(fig)
+    return out
 
 
 def draw_layout(ax: Axes, layout: np.ndarray) -> None:
