@@ -17,22 +17,14 @@ The scoring itself (windowed scores, stratified bootstrap, P(X > Y), the verdict
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from dcmrl_envs.lazy import lazy_names
 
 #: the public names, by the module that defines them (imported on first use, so that
 #: ``python -m benchmarks.report.tables`` runs its module only once)
-_EXPORTS = {
+_WHERE, __getattr__ = lazy_names(__name__, {
     "benchmarks.report.cli": ("main", "meta_level_rows", "write_report"),
     "benchmarks.report.files": ("load_runs", "load_tidy", "meta_progress", "meta_training_levels", "planned_stages",
                                 "stale_stages", "write_summary", "write_tidy"),
     "dcmrl_agent.scoring": ("checkpoints", "improvements", "method_pairs", "per_meta_seed", "summarise", "verdict"),
-}  # fmt: skip
-_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
+})  # fmt: skip
 __all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _WHERE:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_WHERE[name]), name)

@@ -56,24 +56,13 @@ parser reads its limits from) does not import torch.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from dcmrl_envs.lazy import lazy_names
 
-#: public name -> the submodule that defines it
-_WHERE = {
-    **dict.fromkeys(
-        ("KITCHEN_FRAME_PX", "MAX_FPS", "MAX_FRAMES_LIMIT", "VIDEO_SUFFIXES", "FrameRecorder", "VideoError",
-         "encode_video", "probe_gl", "select_gl_backend", "video_format"),
-        "frames",
-    ),
-    **dict.fromkeys(("EXPERT", "ActionVideoPolicy", "SkillVideoPolicy", "VideoPolicy", "load_video_policy"), "policies"),
-    **dict.fromkeys(("VideoResult", "record_video", "summary_line"), "record"),
-}  # fmt: skip
-
+#: the submodules and the public names they define
+_WHERE, __getattr__ = lazy_names(__name__, {
+    "dcmrl_agent.video.frames": ("KITCHEN_FRAME_PX", "MAX_FPS", "MAX_FRAMES_LIMIT", "VIDEO_SUFFIXES", "FrameRecorder",
+                                 "VideoError", "encode_video", "probe_gl", "select_gl_backend", "video_format"),
+    "dcmrl_agent.video.policies": ("EXPERT", "ActionVideoPolicy", "SkillVideoPolicy", "VideoPolicy", "load_video_policy"),
+    "dcmrl_agent.video.record": ("VideoResult", "record_video", "summary_line"),
+})  # fmt: skip
 __all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _WHERE:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)

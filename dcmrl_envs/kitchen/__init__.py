@@ -6,27 +6,15 @@ without importing MuJoCo and Gymnasium-Robotics.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from dcmrl_envs.lazy import lazy_names
 
-_EXPORTS = {
-    "DCMRLKitchenEnv": "dcmrl_envs.kitchen.env",
-    "subtask_complete": "dcmrl_envs.kitchen.env",
-    "subtask_distance": "dcmrl_envs.kitchen.env",
-    "ExpertConfig": "dcmrl_envs.kitchen.expert",
-    "KitchenExpert": "dcmrl_envs.kitchen.expert",
-    "run_expert_episode": "dcmrl_envs.kitchen.expert",
-    "family_names": "dcmrl_envs.kitchen.families",
-    "family_tasks": "dcmrl_envs.kitchen.families",
-}
-
+#: the modules and the names they define
+_EXPORTS, __getattr__ = lazy_names(__name__, {
+    "dcmrl_envs.kitchen.env": ("DCMRLKitchenEnv", "subtask_complete", "subtask_distance"),
+    "dcmrl_envs.kitchen.expert": ("ExpertConfig", "KitchenExpert", "run_expert_episode"),
+    "dcmrl_envs.kitchen.families": ("family_names", "family_tasks"),
+})  # fmt: skip
 __all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:

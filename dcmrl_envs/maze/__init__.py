@@ -5,25 +5,15 @@ The names are imported lazily, so that the layouts and families can be used with
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from dcmrl_envs.lazy import lazy_names
 
-_EXPORTS = {
-    "DCMRLMazeEnv": "dcmrl_envs.maze.env",
-    "family_goals": "dcmrl_envs.maze.families",
-    "family_names": "dcmrl_envs.maze.families",
-    "paper_layout": "dcmrl_envs.maze.layout",
-    "parse_layout": "dcmrl_envs.maze.layout",
-    "sample_layout": "dcmrl_envs.maze.layout",
-}
-
+#: the modules and the names they define
+_EXPORTS, __getattr__ = lazy_names(__name__, {
+    "dcmrl_envs.maze.env": ("DCMRLMazeEnv",),
+    "dcmrl_envs.maze.families": ("family_goals", "family_names"),
+    "dcmrl_envs.maze.layout": ("paper_layout", "parse_layout", "sample_layout"),
+})  # fmt: skip
 __all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:

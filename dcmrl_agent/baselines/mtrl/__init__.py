@@ -12,31 +12,14 @@ One folder, one job per module (the shape of every method here):
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from dcmrl_envs.lazy import lazy_names
 
-#: name -> the module defining it (loaded on first access: the CLI builds its parser without torch)
-_WHERE = {
-    "MTRLAgent": "dcmrl_agent.baselines.mtrl.model",
-    "MTRLConfig": "dcmrl_agent.baselines.mtrl.config",
-    "MTRLResult": "dcmrl_agent.baselines.mtrl.train",
-    "STAGE": "dcmrl_agent.baselines.mtrl.config",
-    "SharedStartSAC": "dcmrl_agent.baselines.mtrl.adapt",
-    "evaluate_shared": "dcmrl_agent.baselines.mtrl.adapt",
-    "finetune_config_from": "dcmrl_agent.baselines.mtrl.config",
-    "finetune_mtrl": "dcmrl_agent.baselines.mtrl.adapt",
-    "fit_to_prior": "dcmrl_agent.baselines.mtrl.losses",
-    "load_shared_policy": "dcmrl_agent.baselines.mtrl.model",
-    "mtrl_config_from": "dcmrl_agent.baselines.mtrl.config",
-    "mtrl_losses": "dcmrl_agent.baselines.mtrl.losses",
-    "mtrl_preset": "dcmrl_agent.baselines.mtrl.config",
-    "progress_fields": "dcmrl_agent.baselines.mtrl.train",
-    "train_mtrl": "dcmrl_agent.baselines.mtrl.train",
-}
+#: the modules and the names they define (loaded on first access: the CLI builds its parser without torch)
+_WHERE, __getattr__ = lazy_names(__name__, {
+    "dcmrl_agent.baselines.mtrl.config": ("MTRLConfig", "STAGE", "finetune_config_from", "mtrl_config_from", "mtrl_preset"),
+    "dcmrl_agent.baselines.mtrl.model": ("MTRLAgent", "load_shared_policy"),
+    "dcmrl_agent.baselines.mtrl.losses": ("fit_to_prior", "mtrl_losses"),
+    "dcmrl_agent.baselines.mtrl.train": ("MTRLResult", "progress_fields", "train_mtrl"),
+    "dcmrl_agent.baselines.mtrl.adapt": ("SharedStartSAC", "evaluate_shared", "finetune_mtrl"),
+})  # fmt: skip
 __all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

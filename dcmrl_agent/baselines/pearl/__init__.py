@@ -13,37 +13,16 @@ One folder, one job per module (the shape of every method here):
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from dcmrl_envs.lazy import lazy_names
 
-#: name -> the module defining it (loaded on first access: the CLI builds its parser without torch)
-_WHERE = {
-    "PearlAdaptConfig": "dcmrl_agent.baselines.pearl.config",
-    "PearlAgent": "dcmrl_agent.baselines.pearl.model",
-    "PearlBatch": "dcmrl_agent.baselines.pearl.losses",
-    "PearlBuffers": "dcmrl_agent.baselines.pearl.buffers",
-    "PearlConfig": "dcmrl_agent.baselines.pearl.config",
-    "PearlEncoder": "dcmrl_agent.baselines.pearl.model",
-    "PearlResult": "dcmrl_agent.baselines.pearl.train",
-    "STAGE": "dcmrl_agent.baselines.pearl.config",
-    "collect_primitive": "dcmrl_agent.baselines.pearl.buffers",
-    "load_pearl_agent": "dcmrl_agent.baselines.pearl.model",
-    "meta_train_pearl": "dcmrl_agent.baselines.pearl.train",
-    "pearl_adapt_config_from": "dcmrl_agent.baselines.pearl.config",
-    "pearl_adapt_preset": "dcmrl_agent.baselines.pearl.config",
-    "pearl_config_from": "dcmrl_agent.baselines.pearl.config",
-    "pearl_losses": "dcmrl_agent.baselines.pearl.losses",
-    "pearl_preset": "dcmrl_agent.baselines.pearl.config",
-    "product_of_gaussians": "dcmrl_agent.baselines.pearl.model",
-    "sac_losses": "dcmrl_agent.baselines.pearl.losses",
-    "tanh_actions": "dcmrl_agent.baselines.pearl.buffers",
-    "tanh_log_prob": "dcmrl_agent.baselines.pearl.model",
-    "transition_features": "dcmrl_agent.baselines.pearl.model",
-}
+#: the modules and the names they define (loaded on first access: the CLI builds its parser without torch)
+_WHERE, __getattr__ = lazy_names(__name__, {
+    "dcmrl_agent.baselines.pearl.config": ("PearlAdaptConfig", "PearlConfig", "STAGE", "pearl_adapt_config_from",
+                                           "pearl_adapt_preset", "pearl_config_from", "pearl_preset"),
+    "dcmrl_agent.baselines.pearl.model": ("PearlAgent", "PearlEncoder", "load_pearl_agent", "product_of_gaussians",
+                                          "tanh_log_prob", "transition_features"),
+    "dcmrl_agent.baselines.pearl.losses": ("PearlBatch", "pearl_losses", "sac_losses"),
+    "dcmrl_agent.baselines.pearl.buffers": ("PearlBuffers", "collect_primitive", "tanh_actions"),
+    "dcmrl_agent.baselines.pearl.train": ("PearlResult", "meta_train_pearl"),
+})  # fmt: skip
 __all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
