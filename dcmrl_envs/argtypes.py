@@ -9,26 +9,29 @@ from pathlib import Path
 from typing import Any, NoReturn, Optional
 
 
+def _parsed(text: str, kind: Callable[[str], Any], what: str, ok: Callable[[Any], bool], why: str = "") -> Any:
+    """``kind(text)`` where it converts and ``ok`` holds, else ``expected WHAT, got ...`` (``why`` added when ``ok`` fails).
+
+    Raises:
+        argparse.ArgumentTypeError: the usage error, naming the text (unreadable) or the value (out of range).
+    """
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if not ok(value):
+        raise argparse.ArgumentTypeError(f"expected {what}{f' ({why})' if why else ''}, got {value}")
+    return value
+
+
 def positive_int(text: str) -> int:
     """An integer > 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+    return _parsed(text, int, "a positive integer", lambda v: v > 0)
 
 
 def _in_range(kind: type, what: str, low: Any, high: Any) -> Callable[[str], Any]:
     def parse(text: str) -> Any:
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what} in [{low}, {high}], got {text!r}") from None
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"expected {what} in [{low}, {high}], got {value}")
-        return value
+        return _parsed(text, kind, f"{what} in [{low}, {high}]", lambda v: low <= v <= high)
 
     parse.__name__ = f"{what.split()[-1]} in [{low}, {high}]"
     return parse
@@ -46,35 +49,17 @@ def int_in(low: int, high: int) -> Callable[[str], int]:
 
 def non_negative_int(text: str) -> int:
     """An integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
-    return value
+    return _parsed(text, int, "a non-negative integer", lambda v: v >= 0)
 
 
 def seed(text: str) -> int:
     """A random seed: an integer in ``[0, 2**32)``."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {text!r}") from None
-    if not 0 <= value < 2**32:
-        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {value}")
-    return value
+    return _parsed(text, int, "an integer in [0, 2**32)", lambda v: 0 <= v < 2**32)
 
 
 def positive_float(text: str) -> float:
     """A finite number > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {value}")
-    return value
+    return _parsed(text, float, "a positive number", lambda v: 0 < v < float("inf"))
 
 
 def device(text: str) -> str:
@@ -141,13 +126,7 @@ def int_at_least(low: int, why: str = "") -> Callable[[str], int]:
     """An integer >= ``low``; ``why`` (e.g. "shorter episodes are dropped") is added to the error."""
 
     def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}{f' ({why})' if why else ''}, got {value}")
-        return value
+        return _parsed(text, int, f"an integer >= {low}", lambda v: v >= low, why)
 
     parse.__name__ = f"integer >= {low}"
     return parse
