@@ -23,7 +23,7 @@ import json
 import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any, Optional, SupportsFloat
+from typing import Any, NamedTuple, Optional, SupportsFloat, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -41,6 +41,7 @@ JSON_NAME = "coverage.json"
 PNG_NAME = "coverage.png"
 #: success radius that makes goal termination practically impossible (coverage runs ignore goals)
 _NO_GOAL_RADIUS = 1e-9
+_T = TypeVar("_T")
 
 
 class _PositionRecorder(gym.Wrapper):
@@ -219,6 +220,45 @@ def load_skills_for(
     return model, cfg
 
 
+class EvaluationStart(NamedTuple):
+    """What every skill evaluation starts from (:func:`start_evaluation`)."""
+
+    json_path: str
+    png_path: str
+    steps: int
+    device: torch.device
+    model: SkillModel
+    config: Any
+
+
+def start_evaluation(
+    skills_dir: str | os.PathLike[str], env_id: str, out_dir: str | os.PathLike[str], names: tuple[str, str], episodes: int,
+    steps: int, overwrite: bool, device: str | torch.device, probe: Callable[[str, int], gym.Env], domain: str, purpose: str,
+) -> EvaluationStart:  # fmt: skip
+    """The checked arguments and result paths (:func:`result_paths`), the steps (0: the env's time limit), the
+    device, and the skill model checked against ``probe(env_id, steps)`` (:func:`load_skills_for`, the probe closed)."""
+    json_path, png_path = result_paths(out_dir, names, episodes, steps, overwrite)
+    steps = steps or default_steps(env_id)
+    dev = resolve_device(device)
+    env = probe(env_id, steps)
+    try:
+        model, cfg = load_skills_for(skills_dir, domain, purpose, env, env_id, dev)
+    finally:
+        env.close()
+    return EvaluationStart(json_path, png_path, steps, dev, model, cfg)
+
+
+def write_evaluation(start: EvaluationStart, skills_dir: str | os.PathLike[str], env_id: str, episodes: int, seed: int,
+                     latent_bound: float, **results: Any) -> None:  # fmt: skip
+    """The evaluation's JSON: what every one records (the run, env, episodes, steps, seed, skill horizon and latent
+    bound), then its ``results``; written atomically."""
+    result = {
+        "skills": run_dir_label(skills_dir), "env": env_id, "episodes": episodes, "steps": start.steps, "seed": seed,
+        "horizon": start.config.horizon, "latent_bound": latent_bound, **results,
+    }  # fmt: skip
+    atomic_write_bytes(start.json_path, (json.dumps(result, indent=2) + "\n").encode())
+
+
 def save_png(fig: Any, path: str | os.PathLike[str]) -> str:
     """Save a matplotlib figure as a PNG atomically (written in memory, then renamed into place) and close it."""
     from dcmrl_envs.maze.plot import pyplot
@@ -228,6 +268,42 @@ def save_png(fig: Any, path: str | os.PathLike[str]) -> str:
     pyplot().close(fig)
     atomic_write_bytes(path, buffer.getvalue())
     return os.fspath(path)
+
+
+def run_episodes(env: gym.Env, seeds: list[int], act: Callable[[np.ndarray], np.ndarray], outcome: Callable[[dict[str, Any]], _T]) -> list[_T]:
+    """One episode per reset seed, ``act(obs) -> action`` choosing every step; each episode's ``outcome(last info)``."""
+    out = []
+    for reset_seed in seeds:
+        obs, info = env.reset(seed=reset_seed)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(act(obs))
+            done = terminated or truncated
+        out.append(outcome(info))
+    return out
+
+
+def prior_skill_episodes(
+    model: SkillModel, env: gym.Env, episodes: int, seed: int, latent_bound: float, device: torch.device,
+    outcome: Callable[[dict[str, Any]], _T],
+) -> list[_T]:  # fmt: skip
+    """Episodes of ``env`` (closed after them) driven by skills ``z ~ p(z | s)`` through :class:`SkillEnv`; each
+    episode's ``outcome``. The latents are drawn from a ``torch.Generator`` seeded with ``seed``."""
+    cfg = model.config
+    skill_env = SkillEnv(env, TorchSkillPolicy(model, device), cfg.latent_dim, cfg.horizon, latent_bound)
+    try:
+        return run_episodes(skill_env, episode_seeds(seed, episodes), prior_latents(model, device, torch.Generator().manual_seed(seed)), outcome)
+    finally:
+        skill_env.close()
+
+
+def random_episodes(env: gym.Env, episodes: int, seed: int, outcome: Callable[[dict[str, Any]], _T]) -> list[_T]:
+    """Episodes of ``env`` (closed after them) of uniform random actions in its action box (``numpy`` generator
+    from ``seed``); each episode's ``outcome``."""
+    try:
+        return run_episodes(env, episode_seeds(seed, episodes), uniform_actions(env.action_space, seed), outcome)
+    finally:
+        env.close()
 
 
 def rollout_prior_skills(
@@ -243,41 +319,14 @@ def rollout_prior_skills(
 
     The latents are drawn from a ``torch.Generator`` seeded with ``seed``.
     """
-    dev = torch.device(device)
-    cfg = model.config
     recorder = _PositionRecorder(make_coverage_env(env_id, steps))
-    env = SkillEnv(recorder, TorchSkillPolicy(model, dev), cfg.latent_dim, cfg.horizon, latent_bound)
-    latent = prior_latents(model, dev, torch.Generator().manual_seed(seed))
-    paths = []
-    try:
-        for reset_seed in episode_seeds(seed, episodes):
-            obs, _ = env.reset(seed=reset_seed)
-            done = False
-            while not done:
-                obs, _, terminated, truncated, _ = env.step(latent(obs))
-                done = terminated or truncated
-            paths.append(recorder.trajectory())
-    finally:
-        env.close()
-    return paths
+    return prior_skill_episodes(model, recorder, episodes, seed, latent_bound, torch.device(device), lambda _: recorder.trajectory())
 
 
 def rollout_random(env_id: str, episodes: int, steps: int, seed: int) -> list[np.ndarray]:
     """Episodes of uniform random actions in the env's action box (``numpy`` generator from ``seed``)."""
     recorder = _PositionRecorder(make_coverage_env(env_id, steps))
-    act = uniform_actions(recorder.action_space, seed)
-    paths = []
-    try:
-        for reset_seed in episode_seeds(seed, episodes):
-            obs, _ = recorder.reset(seed=reset_seed)
-            done = False
-            while not done:
-                obs, _, terminated, truncated, _ = recorder.step(act(obs))
-                done = terminated or truncated
-            paths.append(recorder.trajectory())
-    finally:
-        recorder.close()
-    return paths
+    return random_episodes(recorder, episodes, seed, lambda _: recorder.trajectory())
 
 
 def plot_coverage(
@@ -361,18 +410,16 @@ def evaluate_skills(
             skills belong to another domain or do not fit the env's observations / actions.
         ValueError: bad ``episodes`` / ``steps``, or ``env_id`` is not a maze env.
     """
-    json_path, png_path = result_paths(out_dir, (JSON_NAME, PNG_NAME), episodes, steps, overwrite)
-    out_dir = os.fspath(out_dir)
-    steps = steps or default_steps(env_id)
-    dev = resolve_device(device)
-    probe = make_coverage_env(env_id, steps)
-    layout = np.asarray(probe.unwrapped.layout)
-    try:
-        model, cfg = load_skills_for(skills_dir, "maze", "coverage", probe, env_id, dev)
-    finally:
-        probe.close()
+    layouts = []
 
-    prior_paths = rollout_prior_skills(model, env_id, episodes, steps, seed, latent_bound, dev)
+    def probe(env_id: str, steps: int) -> gym.Env:
+        env = make_coverage_env(env_id, steps)
+        layouts.append(np.asarray(env.unwrapped.layout))
+        return env
+
+    start = start_evaluation(skills_dir, env_id, out_dir, (JSON_NAME, PNG_NAME), episodes, steps, overwrite, device, probe, "maze", "coverage")
+    steps, layout = start.steps, layouts[0]
+    prior_paths = rollout_prior_skills(start.model, env_id, episodes, steps, seed, latent_bound, start.device)
     random_paths = rollout_random(env_id, episodes, steps, seed)
     prior_stats, prior_counts = coverage_stats(prior_paths, layout)
     random_stats, random_counts = coverage_stats(random_paths, layout)
@@ -385,23 +432,14 @@ def evaluate_skills(
             "random actions": (random_paths, random_counts, random_stats),
         },
         f"{env_id}: skills {run_label(skills_dir)}, seed {seed}",
-        png_path,
+        start.png_path,
     )
-    result = {
-        "skills": run_dir_label(skills_dir),
-        "env": env_id,
-        "episodes": episodes,
-        "steps": steps,
-        "seed": seed,
-        "horizon": cfg.horizon,
-        "latent_bound": latent_bound,
-        "free_cells": int((layout == 0).sum()),
-        "prior_skills": asdict(prior_stats),
-        "random": asdict(random_stats),
-        "coverage_ratio": prior_stats.coverage / random_stats.coverage if random_stats.coverage else None,
-        "per_episode_ratio": (
+    write_evaluation(
+        start, skills_dir, env_id, episodes, seed, latent_bound,
+        free_cells=int((layout == 0).sum()), prior_skills=asdict(prior_stats), random=asdict(random_stats),
+        coverage_ratio=prior_stats.coverage / random_stats.coverage if random_stats.coverage else None,
+        per_episode_ratio=(
             prior_stats.per_episode_mean / random_stats.per_episode_mean if random_stats.per_episode_mean else None
         ),
-    }
-    atomic_write_bytes(json_path, (json.dumps(result, indent=2) + "\n").encode())
-    return SkillEvaluation(prior_stats, random_stats, json_path, png_path)
+    )  # fmt: skip
+    return SkillEvaluation(prior_stats, random_stats, start.json_path, start.png_path)

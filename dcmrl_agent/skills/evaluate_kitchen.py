@@ -20,30 +20,23 @@ sets subtask by subtask.
 
 from __future__ import annotations
 
-import json
 import os
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from dcmrl_agent.common.checkpoint import atomic_write_bytes
-from dcmrl_agent.common.utils import resolve_device
-from dcmrl_agent.pretrained import run_dir_label
 from dcmrl_agent.skills.evaluate import (
-    default_steps,
-    episode_seeds,
-    load_skills_for,
-    prior_latents,
-    result_paths,
+    prior_skill_episodes,
+    random_episodes,
     run_label,
     save_png,
-    uniform_actions,
+    start_evaluation,
+    write_evaluation,
 )
 from dcmrl_agent.skills.model import SkillModel
-from dcmrl_agent.skills.skill_env import SkillEnv, TorchSkillPolicy
 
 JSON_NAME = "subtasks.json"
 PNG_NAME = "subtasks.png"
@@ -100,39 +93,21 @@ def make_kitchen_env(env_id: str, steps: int) -> gym.Env:
     return env
 
 
-def _run_episodes(env: gym.Env, seeds: list[int], act: Callable[[np.ndarray], np.ndarray]) -> list[list[str]]:
-    """Each episode's completed subtasks (any order), ``act(obs) -> action`` choosing every step."""
-    out = []
-    for reset_seed in seeds:
-        obs, info = env.reset(seed=reset_seed)
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(act(obs))
-            done = terminated or truncated
-        out.append(list(info.get("episode_task_completions", ())))
-    return out
+def _completed(info: dict[str, Any]) -> list[str]:
+    """An episode's completed subtasks (any order), from its last ``info``."""
+    return list(info.get("episode_task_completions", ()))
 
 
 def rollout_prior_skills(
     model: SkillModel, env_id: str, episodes: int, steps: int, seed: int, latent_bound: float = 4.0, device: str | torch.device = "cpu"
 ) -> list[list[str]]:
     """Episodes driven by skills ``z ~ p(z | s)`` (latents from a ``torch.Generator`` seeded with ``seed``)."""
-    dev = torch.device(device)
-    cfg = model.config
-    env = SkillEnv(make_kitchen_env(env_id, steps), TorchSkillPolicy(model, dev), cfg.latent_dim, cfg.horizon, latent_bound)
-    try:
-        return _run_episodes(env, episode_seeds(seed, episodes), prior_latents(model, dev, torch.Generator().manual_seed(seed)))
-    finally:
-        env.close()
+    return prior_skill_episodes(model, make_kitchen_env(env_id, steps), episodes, seed, latent_bound, torch.device(device), _completed)
 
 
 def rollout_random(env_id: str, episodes: int, steps: int, seed: int) -> list[list[str]]:
     """Episodes of uniform random actions in the env's action box (``numpy`` generator from ``seed``)."""
-    env = make_kitchen_env(env_id, steps)
-    try:
-        return _run_episodes(env, episode_seeds(seed, episodes), uniform_actions(env.action_space, seed))
-    finally:
-        env.close()
+    return random_episodes(make_kitchen_env(env_id, steps), episodes, seed, _completed)
 
 
 def plot_subtasks(sets: dict[str, SubtaskStats], title: str, path: str | os.PathLike[str]) -> str:
@@ -191,35 +166,18 @@ def evaluate_kitchen_skills(
     """
     from dcmrl_envs.tasks import KITCHEN_SUBTASKS
 
-    json_path, png_path = result_paths(out_dir, (JSON_NAME, PNG_NAME), episodes, steps, overwrite)
-    out_dir = os.fspath(out_dir)
-    steps = steps or default_steps(env_id)
-    dev = resolve_device(device)
-    probe = make_kitchen_env(env_id, steps)
-    try:
-        model, cfg = load_skills_for(skills_dir, "kitchen", "subtask completion", probe, env_id, dev)
-    finally:
-        probe.close()
-
-    subtasks = tuple(KITCHEN_SUBTASKS)
-    prior = subtask_stats(rollout_prior_skills(model, env_id, episodes, steps, seed, latent_bound, dev), subtasks, steps)
+    start = start_evaluation(
+        skills_dir, env_id, out_dir, (JSON_NAME, PNG_NAME), episodes, steps, overwrite, device, make_kitchen_env, "kitchen",
+        "subtask completion",
+    )  # fmt: skip
+    steps, subtasks = start.steps, tuple(KITCHEN_SUBTASKS)
+    prior = subtask_stats(rollout_prior_skills(start.model, env_id, episodes, steps, seed, latent_bound, start.device), subtasks, steps)
     random = subtask_stats(rollout_random(env_id, episodes, steps, seed), subtasks, steps)
     os.makedirs(out_dir, exist_ok=True)
     plot_subtasks(
         {"prior skills": prior, "random actions": random},
         f"{env_id}: skills {run_label(skills_dir)}, {episodes} episodes x {steps} steps, seed {seed}",
-        png_path,
+        start.png_path,
     )
-    result = {
-        "skills": run_dir_label(skills_dir),
-        "env": env_id,
-        "episodes": episodes,
-        "steps": steps,
-        "seed": seed,
-        "horizon": cfg.horizon,
-        "latent_bound": latent_bound,
-        "prior_skills": asdict(prior),
-        "random": asdict(random),
-    }
-    atomic_write_bytes(json_path, (json.dumps(result, indent=2) + "\n").encode())
-    return KitchenSkillEvaluation(prior, random, json_path, png_path)
+    write_evaluation(start, skills_dir, env_id, episodes, seed, latent_bound, prior_skills=asdict(prior), random=asdict(random))
+    return KitchenSkillEvaluation(prior, random, start.json_path, start.png_path)
