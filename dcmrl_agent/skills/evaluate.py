@@ -23,7 +23,7 @@ import json
 import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any, NamedTuple, Optional, SupportsFloat, TypeVar
+from typing import Any, Generic, NamedTuple, Optional, SupportsFloat, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -42,6 +42,7 @@ PNG_NAME = "coverage.png"
 #: success radius that makes goal termination practically impossible (coverage runs ignore goals)
 _NO_GOAL_RADIUS = 1e-9
 _T = TypeVar("_T")
+_S = TypeVar("_S")
 
 
 class _PositionRecorder(gym.Wrapper):
@@ -260,9 +261,10 @@ def write_evaluation(start: EvaluationStart, skills_dir: str | os.PathLike[str],
 
 
 def save_png(fig: Any, path: str | os.PathLike[str]) -> str:
-    """Save a matplotlib figure as a PNG atomically (written in memory, then renamed into place) and close it."""
+    """Lay a matplotlib figure out, save it as a PNG atomically (written in memory, then renamed into place) and close it."""
     from dcmrl_envs.maze.plot import pyplot
 
+    fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=100)
     pyplot().close(fig)
@@ -366,16 +368,18 @@ def plot_coverage(
             f"{name}: {stats.cells_visited}/{int((layout == 0).sum())} free cells visited (coverage {stats.coverage:.3f})"
         )
     fig.suptitle(title)
-    fig.tight_layout()
     return save_png(fig, path)
 
 
 @dataclass(frozen=True)
-class SkillEvaluation:
-    """What :func:`evaluate_skills` returns (also written to ``coverage.json``)."""
+class SkillEvaluation(Generic[_S]):
+    """What a skill evaluation returns (also written to its JSON): the two sets' statistics and the two files.
 
-    prior_skills: CoverageStats
-    random: CoverageStats
+    :func:`evaluate_skills`: ``SkillEvaluation[CoverageStats]``; the kitchen's: ``SkillEvaluation[SubtaskStats]``.
+    """
+
+    prior_skills: _S
+    random: _S
     json_path: str
     png_path: str
 
@@ -390,7 +394,7 @@ def evaluate_skills(
     latent_bound: float = 4.0,
     device: str | torch.device = "cpu",
     overwrite: bool = False,
-) -> SkillEvaluation:
+) -> SkillEvaluation[CoverageStats]:
     """Roll out prior-driven skills and random actions in ``env_id``; write ``coverage.json`` and ``coverage.png``.
 
     Args:

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from dcmrl_agent.skills.evaluate import (
+    SkillEvaluation,
     prior_skill_episodes,
     random_episodes,
     run_label,
@@ -129,18 +130,11 @@ def plot_subtasks(sets: dict[str, SubtaskStats], title: str, path: str | os.Path
     ax.set_ylabel("fraction of episodes that completed it")
     ax.set_title(title)
     ax.legend(loc="upper right")
-    fig.tight_layout()
     return save_png(fig, path)
 
 
-@dataclass(frozen=True)
-class KitchenSkillEvaluation:
-    """What :func:`evaluate_kitchen_skills` returns (also written to ``subtasks.json``)."""
-
-    prior_skills: SubtaskStats
-    random: SubtaskStats
-    json_path: str
-    png_path: str
+#: what :func:`evaluate_kitchen_skills` returns (also written to ``subtasks.json``)
+KitchenSkillEvaluation = SkillEvaluation[SubtaskStats]
 
 
 def evaluate_kitchen_skills(
