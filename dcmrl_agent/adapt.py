@@ -284,13 +284,9 @@ def adapt(
                 log.write(ep, True)
 
         # ---- 2. task inference from the conditioning transitions
-        if state is not None:
-            context = state["context"].to(dev)
-        elif cond and sum(e.high_level_steps for e in cond) > 0:
-            context = infer_context(agent, cond, config.context_transitions, run.gen)
-        else:
-            context = torch.zeros(meta_cfg.context_dim, device=dev)
-        run.write_json("context.json", {"context": context.tolist()})
+        context = run.fixed_context(
+            state, cond, lambda: infer_context(agent, cond, config.context_transitions, run.gen), meta_cfg.context_dim, dev
+        )
         ctx_row = context.detach()[None]
 
         # ---- 3. fine-tuning: KL-regularised SAC with the context fixed
@@ -307,9 +303,10 @@ def adapt(
             buffer.load_state_dict(state["buffer"])
         else:  # conditioning done: a resumed run starts from here
             save_adapt_checkpoint(run, agent, optimizer, log_alpha, buffer, context, log)
-        n_done = log.episode - n_cond  # fine-tuning episodes already done
-        bar = run.progress_bar(config.episodes, n_done, f"adapt task {task}", "episode", progress_bar)
-        for i in range(n_done, config.episodes):
+        for _ in run.finetune_episodes(
+            log, n_cond, config.episodes, config.checkpoint_every, f"adapt task {task}", progress_bar,
+            lambda: save_adapt_checkpoint(run, agent, optimizer, log_alpha, buffer, context, log),
+        ):  # fmt: skip
             agent.eval()
             (ep,) = collect_episodes(
                 envs[:1], lambda obs, idx: agent.policy_dist(obs, ctx_row.expand(obs.shape[0], -1)), skills.act,
@@ -320,9 +317,6 @@ def adapt(
                 buffer.add_batch(ep.obs, ep.skills, ep.rewards, ep.next_obs, ep.terminated)
             if len(buffer) >= max(config.learning_starts, 1):
                 finetune_updates(agent, buffer, optimizer, log_alpha, ctx_row, config, ep.high_level_steps * config.gradient_steps, run.gen)
-            if (i + 1) % config.checkpoint_every == 0 or i + 1 == config.episodes:
-                save_adapt_checkpoint(run, agent, optimizer, log_alpha, buffer, context, log)
-            bar.update(1)
     run.write_npz("trajectories.npz", log.trajectories)
     return AdaptResult(
         out_dir=out_dir, context=[float(x) for x in context.tolist()],

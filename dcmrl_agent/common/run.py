@@ -33,7 +33,8 @@ import io
 import json
 import os
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any, Optional, TypeVar
 
 import numpy as np
@@ -100,6 +101,26 @@ def env_seeds(rng: np.random.Generator, n: int) -> list[int]:
 def stop_epoch(total: int, max_epochs: Optional[int]) -> int:
     """Where a run stops this time: ``total``, or ``max_epochs`` (``--stop-after``) when smaller."""
     return total if max_epochs is None else min(total, max_epochs)
+
+
+@dataclass(frozen=True)
+class EpochsResult:
+    """What an epoch-wise training returns (meta-training, PEARL's, MTRL's): its folder, the epoch it stopped
+    at, the epochs it is set to run, and its last progress row."""
+
+    out_dir: str
+    epoch: int
+    total_epochs: int
+    last_row: dict[str, Any] = field(default_factory=dict)
+
+
+def end_epoch(progress: CSVLog, bar: Any, row: dict[str, Any], epoch: int, stop_at: int, checkpoint_every: int, **postfix: str) -> bool:
+    """An epoch-wise training's end of an epoch: its progress ``row`` written, the bar moved on (showing
+    ``postfix``); whether the epoch's checkpoint is due (every ``checkpoint_every`` epochs, and at ``stop_at``)."""
+    progress.write(row)
+    bar.update(1)
+    bar.set_postfix(**postfix)
+    return epoch % checkpoint_every == 0 or epoch == stop_at
 
 
 def mean_of(values: Iterable[float]) -> float:
@@ -213,6 +234,36 @@ class Run:
         """Have :meth:`close` close ``thing`` (an env, a list of envs, an ``EnvPool``, a log, a bar); returns it."""
         self._owned.append(thing)
         return thing
+
+    def fixed_context(
+        self, state: Optional[Mapping[str, Any]], cond: Sequence[Any], infer: Callable[[], torch.Tensor], dim: int,
+        device: str | torch.device,
+    ) -> torch.Tensor:  # fmt: skip
+        """A meta-test's task context, written to ``context.json``: the checkpoint's when resuming (``state``), else
+        ``infer()`` when the conditioning episodes ``cond`` have a transition, else zeros of size ``dim``."""
+        if state is not None:
+            context = state["context"].to(device)
+        elif cond and sum(e.high_level_steps for e in cond) > 0:
+            context = infer()
+        else:
+            context = torch.zeros(dim, device=device)
+        self.write_json("context.json", {"context": context.tolist()})
+        return context
+
+    def finetune_episodes(
+        self, log: EpisodeLog, n_cond: int, episodes: int, checkpoint_every: int, desc: str, progress_bar: bool,
+        checkpoint: Callable[[], None],
+    ) -> Iterator[int]:  # fmt: skip
+        """The indices of a meta-test's episodes after its ``n_cond`` conditioning ones that are still to run (a
+        resumed run goes on after those ``log`` holds), under a progress bar; after every ``checkpoint_every``-th
+        episode and the last, ``checkpoint()``."""
+        n_done = log.episode - n_cond
+        bar = self.progress_bar(episodes, n_done, desc, "episode", progress_bar)
+        for i in range(n_done, episodes):
+            yield i
+            if (i + 1) % checkpoint_every == 0 or i + 1 == episodes:
+                checkpoint()
+            bar.update(1)
 
     def write_json(self, name: str, data: Mapping[str, Any]) -> None:
         """Write ``out_dir/name`` (JSON) atomically."""

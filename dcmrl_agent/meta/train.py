@@ -80,7 +80,6 @@ import functools
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any, Optional
 
 import gymnasium as gym
@@ -91,7 +90,7 @@ from dcmrl_agent.common.collect import EnvPool, EpisodeResult, collect_episodes
 from dcmrl_agent.common.config import ConfigError, to_dict
 from dcmrl_agent.common.envs import check_skills_domain, domain_of_env, make_env
 from dcmrl_agent.common.nets import fast_adam_kwargs, polyak_update_, rsample
-from dcmrl_agent.common.run import Run, mean_of, skills_record, stop_epoch
+from dcmrl_agent.common.run import EpochsResult, Run, end_epoch, mean_of, skills_record, stop_epoch
 from dcmrl_agent.common.utils import resolve_device
 from dcmrl_agent.meta.agent import MetaAgent
 from dcmrl_agent.meta.buffers import TaskBuffers
@@ -161,14 +160,8 @@ def run_record(
     }  # fmt: skip
 
 
-@dataclass(frozen=True)
-class MetaTrainResult:
+class MetaTrainResult(EpochsResult):
     """What :func:`meta_train` returns."""
-
-    out_dir: str
-    epoch: int
-    total_epochs: int
-    last_row: dict[str, Any] = field(default_factory=dict)
 
 
 def meta_tasks(config: MetaConfig, env_id: str, obs_dim: int) -> tuple[list[int], int]:
@@ -469,11 +462,9 @@ def meta_train(
                 "time_s": round(run.elapsed(), 3), "cpu_s": round(run.cpu_elapsed(), 3),
                 **code_stats(config, ctx_counts, skill_counts),
             }  # fmt: skip
-            progress.write(row)
             last_row = row
-            bar.update(1)
-            bar.set_postfix(success=f"{row['train_success']:.2f}", critic=f"{row['loss/critic']:.3g}")
-            if epoch % config.checkpoint_every == 0 or epoch == stop_at:
+            postfix = {"success": f"{row['train_success']:.2f}", "critic": f"{row['loss/critic']:.3g}"}
+            if end_epoch(progress, bar, row, epoch, stop_at, config.checkpoint_every, **postfix):
                 run.save(
                     agent=agent.agent_state(), optimizer=optimizer.state_dict(), buffers=buffers.state_dict(), epoch=epoch,
                     env_steps=env_steps, episodes=episodes, updates=updates, gq_initialised=gq_initialised,

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any, Optional
 
 import numpy as np
@@ -48,7 +47,7 @@ from dcmrl_agent.common.nets import (
     kl_diag_gaussians,
     polyak_update_,
 )
-from dcmrl_agent.common.run import Run, skills_record, stop_epoch
+from dcmrl_agent.common.run import EpochsResult, Run, end_epoch, skills_record, stop_epoch
 from dcmrl_agent.common.utils import resolve_device
 from dcmrl_agent.rl.replay import ReplayBuffer
 
@@ -65,12 +64,8 @@ def progress_fields() -> list[str]:
     ]  # fmt: skip
 
 
-@dataclass(frozen=True)
-class MTRLResult:
-    out_dir: str
-    epoch: int
-    total_epochs: int
-    last_row: dict[str, Any] = field(default_factory=dict)
+class MTRLResult(EpochsResult):
+    """What :func:`train_mtrl` returns."""
 
 
 def mtrl_tasks(env_id: str, config: MTRLConfig) -> list[int]:
@@ -228,11 +223,9 @@ def train_mtrl(
                 **last_eval, **{k: float(v) / n_updates for k, v in sums.items()}, "kl/shared_to_prior": shared_prior_kl,
                 "time_s": round(run.elapsed(), 3),
             }  # fmt: skip
-            progress.write(row)
             last_row = row
-            bar.update(1)
-            bar.set_postfix(task=f"{row['task_success']:.2f}", shared=f"{row['shared_success']:.2f}")
-            if epoch % config.checkpoint_every == 0 or epoch == stop_at:
+            postfix = {"task": f"{row['task_success']:.2f}", "shared": f"{row['shared_success']:.2f}"}
+            if end_epoch(progress, bar, row, epoch, stop_at, config.checkpoint_every, **postfix):
                 save_mtrl_checkpoint(run, agent, optimizer, buffers, epoch, env_steps, episodes, updates, last_eval)
     return MTRLResult(out_dir, epoch, config.epochs, last_row)
 

@@ -194,13 +194,9 @@ def adapt_pearl(
             cond = collect_primitive(envs[:n_cond], agent, prior_ctx, run.env_seeds(n_cond), None, max_steps, dev)
             for ep in cond:
                 log.write(ep, True)
-        if state is not None:
-            context = state["context"].to(dev)
-        elif cond and sum(e.high_level_steps for e in cond) > 0:
-            context = infer_posterior(agent, cond, config.posterior_transitions, run.gen)
-        else:
-            context = torch.zeros(meta_cfg.latent_dim, device=dev)
-        run.write_json("context.json", {"context": context.tolist()})
+        context = run.fixed_context(
+            state, cond, lambda: infer_posterior(agent, cond, config.posterior_transitions, run.gen), meta_cfg.latent_dim, dev
+        )
         ctx_row = context.detach()[None]
 
         # ---- 3. act with the context fixed; PEARL-ft also fine-tunes actor, critics and temperature
@@ -215,19 +211,17 @@ def adapt_pearl(
             buffer.load_state_dict(state["buffer"])
         else:
             save_pearl_adapt_checkpoint(run, agent, optimizer, buffer, context, log)
-        n_done = log.episode - n_cond
         deterministic = config.deterministic and not config.fine_tune
-        bar = run.progress_bar(config.episodes, n_done, f"{method} task {task}", "episode", progress_bar)
-        for i in range(n_done, config.episodes):
+        for _ in run.finetune_episodes(
+            log, n_cond, config.episodes, config.checkpoint_every, f"{method} task {task}", progress_bar,
+            lambda: save_pearl_adapt_checkpoint(run, agent, optimizer, buffer, context, log),
+        ):  # fmt: skip
             (ep,) = collect_primitive(envs[:1], agent, ctx_row, run.env_seeds(1), None, max_steps, dev, deterministic)
             log.write(ep, False)
             if optimizer is not None and ep.high_level_steps:
                 add_episodes(buffer, [ep])
                 if len(buffer) >= max(config.learning_starts, 1):
                     finetune_updates(agent, buffer, optimizer, ctx_row, config, int(round(ep.length * config.updates_per_step)), run.gen)
-            if (i + 1) % config.checkpoint_every == 0 or i + 1 == config.episodes:
-                save_pearl_adapt_checkpoint(run, agent, optimizer, buffer, context, log)
-            bar.update(1)
     run.write_npz("trajectories.npz", log.trajectories)
     return PearlAdaptResult(
         out_dir=out_dir, method=method, context=[float(x) for x in context.tolist()],

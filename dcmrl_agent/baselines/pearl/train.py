@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any, Optional
 
 import torch
@@ -51,7 +50,7 @@ from dcmrl_agent.common.nets import (
     polyak_update_,
     rsample,
 )
-from dcmrl_agent.common.run import Run, mean_of, stop_epoch
+from dcmrl_agent.common.run import EpochsResult, Run, end_epoch, mean_of, stop_epoch
 from dcmrl_agent.common.utils import resolve_device
 
 #: what a resumable PEARL checkpoint holds (besides the generators)
@@ -88,12 +87,8 @@ def run_record(
     return record
 
 
-@dataclass(frozen=True)
-class PearlResult:
-    out_dir: str
-    epoch: int
-    total_epochs: int
-    last_row: dict[str, Any] = field(default_factory=dict)
+class PearlResult(EpochsResult):
+    """What :func:`meta_train_pearl` returns."""
 
 
 def pearl_tasks(env_id: str, config: PearlConfig, env_kwargs: Mapping[str, Any]) -> tuple[list[int], int, int]:
@@ -237,11 +232,9 @@ def meta_train_pearl(
                 **epoch_means(results, sums, max(config.updates_per_epoch, 1)),
                 "temperature": float(agent.log_alpha.detach().exp()), "time_s": round(run.elapsed(), 3),
             }  # fmt: skip
-            progress.write(row)
             last_row = row
-            bar.update(1)
-            bar.set_postfix(post=f"{row['posterior_return']:.3g}", prior=f"{row['prior_return']:.3g}")
-            if epoch % config.checkpoint_every == 0 or epoch == stop_at:
+            postfix = {"post": f"{row['posterior_return']:.3g}", "prior": f"{row['prior_return']:.3g}"}
+            if end_epoch(progress, bar, row, epoch, stop_at, config.checkpoint_every, **postfix):
                 save_pearl_checkpoint(run, agent, optimizer, buffers, epoch, env_steps, episodes, updates)
     return PearlResult(out_dir, epoch, config.epochs, last_row)
 
