@@ -28,7 +28,7 @@ import dataclasses
 import os
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any, Optional
+from typing import Any, Optional, TypeVar
 
 from dcmrl_agent.cli_parser import (  # noqa: F401  (build_parser is part of this module's API)
     MAX_THREADS,
@@ -41,6 +41,8 @@ from dcmrl_envs.argtypes import (
     one_line,
     quiet_notices,
 )
+
+_R = TypeVar("_R")
 
 
 def _print_config(config: Any, preset: Optional[str]) -> int:
@@ -116,6 +118,7 @@ def _baseline_sac(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------- meta-train, simpl, adapt
 def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
+    from dcmrl_agent.baselines.pearl_cli import training_options
     from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
     from dcmrl_agent.meta.config import meta_preset, simpl_config, with_switches
@@ -142,8 +145,7 @@ def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
     if args.print_config:
         return _print_config(config, args.preset)
     result = meta_train(
-        config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,
-        max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset, tensorboard=args.tensorboard,
+        config, args.env, args.skills, args.out, **training_options(args), tensorboard=args.tensorboard,
         env_workers=args.env_workers or auto_env_workers(config.domain),
     )  # fmt: skip
     row = result.last_row or _last_progress_row(result.out_dir)  # a finished run resumed: nothing ran now
@@ -229,10 +231,7 @@ def _evaluate_skills(args: argparse.Namespace) -> int:
     record = load_config_json(args.skills)
     if record.get("stage") == SKILL_STAGE and record.get("config", {}).get("domain") == "kitchen":
         return _evaluate_kitchen_skills(args)
-    result = evaluate_skills(
-        args.skills, args.env or "DCMRLMaze-train-v0", args.out, episodes=args.episodes, seed=args.seed, steps=args.steps,
-        latent_bound=args.latent_bound, device=args.device, overwrite=args.overwrite,
-    )  # fmt: skip
+    result = _evaluate_with(evaluate_skills, "DCMRLMaze-train-v0", args)
     p, r = result.prior_skills, result.random
     print(
         f"evaluate skills: {args.episodes} episodes x {p.steps} steps; coverage of the free cells: "
@@ -242,13 +241,18 @@ def _evaluate_skills(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate_with(evaluate: Callable[..., _R], default_env: str, args: argparse.Namespace) -> _R:
+    """``evaluate`` (the maze's or the kitchen's skill evaluation) with the options of ``dcmrl evaluate skills``."""
+    return evaluate(
+        args.skills, args.env or default_env, args.out, episodes=args.episodes, seed=args.seed, steps=args.steps,
+        latent_bound=args.latent_bound, device=args.device, overwrite=args.overwrite,
+    )  # fmt: skip
+
+
 def _evaluate_kitchen_skills(args: argparse.Namespace) -> int:
     from dcmrl_agent.skills.evaluate_kitchen import evaluate_kitchen_skills
 
-    result = evaluate_kitchen_skills(
-        args.skills, args.env or "DCMRLKitchen-train-v0", args.out, episodes=args.episodes, seed=args.seed,
-        steps=args.steps, latent_bound=args.latent_bound, device=args.device, overwrite=args.overwrite,
-    )  # fmt: skip
+    result = _evaluate_with(evaluate_kitchen_skills, "DCMRLKitchen-train-v0", args)
     p, r = result.prior_skills, result.random
     print(
         f"evaluate skills: {args.episodes} episodes x {p.steps} steps; subtasks completed per episode (any order): "

@@ -46,6 +46,15 @@ def env_kwargs_arg(text: Optional[str]) -> Optional[dict[str, Any]]:
     return value
 
 
+def training_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments every epoch-wise training command passes on from the shared options (meta-train,
+    ``baseline pearl``, ``baseline mtrl``): seed, device, resume, ``--stop-after``, the bar, the preset."""
+    return {
+        "seed": args.seed, "device": args.device, "resume": args.resume, "max_epochs": args.stop_after,
+        "progress_bar": not args.no_progress, "preset": args.preset,
+    }  # fmt: skip
+
+
 def print_config(config: Any) -> int:
     """``--print-config``: the config as JSON on stdout."""
     print(json.dumps(to_dict(config), indent=2))

@@ -22,17 +22,14 @@ def run_mtrl(args: argparse.Namespace) -> int:
     """``dcmrl baseline mtrl``."""
     from dcmrl_agent.baselines.mtrl.config import mtrl_config_from
     from dcmrl_agent.baselines.mtrl.train import train_mtrl
-    from dcmrl_agent.baselines.pearl_cli import print_config
+    from dcmrl_agent.baselines.pearl_cli import print_config, training_options
     from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
 
     config = apply_overrides(mtrl_config_from(args.preset, domain_of_env(args.env), args.epochs), args.set)
     if args.print_config:
         return print_config(config)
-    r = train_mtrl(
-        config, args.env, args.skills, args.out, seed=args.seed, device=args.device, resume=args.resume,
-        max_epochs=args.stop_after, progress_bar=not args.no_progress, preset=args.preset,
-    )  # fmt: skip
+    r = train_mtrl(config, args.env, args.skills, args.out, **training_options(args))
     row = r.last_row
     print(
         f"baseline mtrl: {r.epoch}/{r.total_epochs} epochs in {r.out_dir}; task-policy success {row.get('task_success', float('nan')):.2f}, "

@@ -31,17 +31,14 @@ def run_pearl(args: argparse.Namespace) -> int:
     """``dcmrl baseline pearl``."""
     from dcmrl_agent.baselines.pearl.config import pearl_config_from
     from dcmrl_agent.baselines.pearl.train import meta_train_pearl
-    from dcmrl_agent.baselines.pearl_cli import env_kwargs_arg, print_config
+    from dcmrl_agent.baselines.pearl_cli import env_kwargs_arg, print_config, training_options
     from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
 
     config = apply_overrides(pearl_config_from(args.preset, domain_of_env(args.env), args.epochs), args.set)
     if args.print_config:
         return print_config(config)
-    r = meta_train_pearl(
-        config, args.env, args.out, seed=args.seed, device=args.device, resume=args.resume, max_epochs=args.stop_after,
-        progress_bar=not args.no_progress, preset=args.preset, env_kwargs=env_kwargs_arg(args.env_kwargs),
-    )  # fmt: skip
+    r = meta_train_pearl(config, args.env, args.out, **training_options(args), env_kwargs=env_kwargs_arg(args.env_kwargs))
     row = r.last_row
     print(
         f"baseline pearl: {r.epoch}/{r.total_epochs} epochs in {r.out_dir}; last epoch training-task return "
