@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -43,3 +46,12 @@ def print_table(median: dict[str, float], reference: str, ref_label: str) -> Non
     print(f"{'case':<{width}} {'steps/s':>10} {ref_label:>18}")
     for name, v in median.items():
         print(f"{name:<{width}} {v:>10.0f} {v / median[reference]:>17.2f}x")
+
+
+def write_result(out_dir: str, name: str, result: Mapping[str, Any]) -> Path:
+    """Write a benchmark's ``result`` as ``out_dir/name`` (JSON, the folder made) and say so; returns the file."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / name).write_text(json.dumps(result, indent=2))
+    print(f"wrote {out / name}")
+    return out / name

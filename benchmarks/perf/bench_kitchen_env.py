@@ -12,15 +12,13 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import platform
 from collections.abc import Callable
-from pathlib import Path
 
 import gymnasium as gym
 import gymnasium_robotics
 import numpy as np
-from _timing import interleaved_medians, print_table, time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _timing import interleaved_medians, print_table, time_env, write_result  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import dcmrl_envs  # noqa: F401  (registers the ids)
 
@@ -65,8 +63,6 @@ def main(argv: list[str] | None = None) -> int:
         + ", ".join(f"{r:.3f}" for r in per_round)
     )
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     result = {
         "steps": args.steps,
         "rounds": args.rounds,
@@ -80,8 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_ours_vs_raw": ratio,
         "ratio_per_round": per_round,
     }
-    (out / "bench_kitchen_env.json").write_text(json.dumps(result, indent=2))
-    print(f"wrote {out / 'bench_kitchen_env.json'}")
+    write_result(args.out, "bench_kitchen_env.json", result)
     ours.close()
     raw.close()
     return 0

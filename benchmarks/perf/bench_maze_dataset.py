@@ -11,13 +11,11 @@ process start-up). Goal: generation per worker >= 0.5x the raw env.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from _timing import interleaved_medians, print_table, time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _timing import interleaved_medians, print_table, time_env, write_result  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import dcmrl_envs  # noqa: F401
 from dcmrl_envs.datasets.maze import MazeDatasetConfig, generate_maze_episodes
@@ -52,8 +50,6 @@ def main(argv: list[str] | None = None) -> int:
     print_table(median, "DCMRLMaze-train-v0, random actions", "vs our env")
     per_worker = median["generation, 1 worker"] / env_rate
     print(f"\ngeneration per worker / raw env = {per_worker:.2f}x (goal >= 0.5x)")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     result = {
         "steps": args.steps,
         "rounds": args.rounds,
@@ -63,8 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         "samples_steps_per_s": samples,
         "ratio_generation_1_worker_vs_env": per_worker,
     }
-    (out / "bench_maze_dataset.json").write_text(json.dumps(result, indent=2))
-    print(f"wrote {out / 'bench_maze_dataset.json'}")
+    write_result(args.out, "bench_maze_dataset.json", result)
     return 0
 
 

@@ -9,16 +9,14 @@ All three run the same pre-drawn actions on the paper's layout, interleaved over
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import gymnasium as gym
 import mujoco
 import numpy as np
-from _timing import interleaved_medians, print_table, time_env  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _timing import interleaved_medians, print_table, time_env, write_result  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import dcmrl_envs  # noqa: F401  (registers the ids)
 from dcmrl_envs.maze.layout import paper_layout
@@ -55,8 +53,6 @@ def main(argv: list[str] | None = None) -> int:
     ratio = median["DCMRLMaze-train-v0 (gym.make)"] / ref
     print(f"\nDCMRLMaze / raw PointMaze = {ratio:.2f}x (goal >= 0.90x)")
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     result = {
         "steps": args.steps,
         "rounds": args.rounds,
@@ -66,8 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_ours_vs_raw_pointmaze": ratio,
         "ratio_ours_vs_mj_step": median["DCMRLMaze-train-v0 (gym.make)"] / median["mujoco.mj_step (same model)"],
     }
-    (out / "bench_maze_env.json").write_text(json.dumps(result, indent=2))
-    print(f"wrote {out / 'bench_maze_env.json'}")
+    write_result(args.out, "bench_maze_env.json", result)
     return 0
 
 
