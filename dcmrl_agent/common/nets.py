@@ -258,3 +258,17 @@ def polyak_update_(target: torch.nn.Module, source: torch.nn.Module, tau: float)
     """``target <- (1 - tau) * target + tau * source``, parameter by parameter, in place (a Polyak-averaged target network)."""
     with torch.no_grad():
         torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+
+
+def update_and_track(
+    optimizer: torch.optim.Optimizer, stats: dict[str, torch.Tensor], critic_target: torch.nn.Module,
+    critic: torch.nn.Module, tau: float, sums: dict[str, torch.Tensor],
+) -> None:  # fmt: skip
+    """One actor-critic gradient step on ``stats["total"]`` (popped), the target critic's Polyak update toward
+    ``critic``, and the update's other statistics added to ``sums`` (detached)."""
+    optimizer.zero_grad(set_to_none=True)
+    stats.pop("total").backward()
+    optimizer.step()
+    polyak_update_(critic_target, critic, tau)
+    for key, value in stats.items():
+        sums[key] = sums.get(key, 0.0) + value.detach()

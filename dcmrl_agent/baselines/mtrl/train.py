@@ -45,7 +45,7 @@ from dcmrl_agent.common.envs import check_skills_domain, domain_of_env, make_env
 from dcmrl_agent.common.nets import (
     fast_adam_kwargs,
     kl_diag_gaussians,
-    polyak_update_,
+    update_and_track,
 )
 from dcmrl_agent.common.run import EpochsResult, Run, end_epoch, skills_record, stop_epoch
 from dcmrl_agent.common.utils import resolve_device
@@ -202,13 +202,8 @@ def train_mtrl(
             for _ in range(n_updates):
                 obs, z, r, nxt, term, prior = task_batches(buffers, config.batch_per_task, run.gen)
                 stats = mtrl_losses(agent, obs, z, r, nxt, term, run.gen, prior)  # type: ignore[arg-type]
-                optimizer.zero_grad(set_to_none=True)
-                stats.pop("total").backward()
-                optimizer.step()
-                polyak_update_(agent.critic_target, agent.critic, config.tau)
+                update_and_track(optimizer, stats, agent.critic_target, agent.critic, config.tau, sums)
                 updates += 1
-                for key, value in stats.items():
-                    sums[key] = sums.get(key, 0.0) + value.detach()
             epoch += 1
 
             # ---- the shared policy on every task, every eval_every epochs; the progress row

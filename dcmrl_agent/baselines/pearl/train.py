@@ -47,8 +47,8 @@ from dcmrl_agent.common.config import ConfigError, to_dict
 from dcmrl_agent.common.envs import domain_of_env, make_env
 from dcmrl_agent.common.nets import (
     fast_adam_kwargs,
-    polyak_update_,
     rsample,
+    update_and_track,
 )
 from dcmrl_agent.common.run import EpochsResult, Run, end_epoch, mean_of, stop_epoch
 from dcmrl_agent.common.utils import resolve_device
@@ -217,13 +217,8 @@ def meta_train_pearl(
             agent.train()
             for _ in range(config.updates_per_epoch):
                 stats = pearl_losses(agent, sample_batch(agent, buffers, n_tasks, run), run.gen)
-                optimizer.zero_grad(set_to_none=True)
-                stats.pop("total").backward()
-                optimizer.step()
-                polyak_update_(agent.critic_target, agent.critic, config.tau)
+                update_and_track(optimizer, stats, agent.critic_target, agent.critic, config.tau, sums)
                 updates += 1
-                for key, value in stats.items():
-                    sums[key] = sums.get(key, 0.0) + value.detach()
             epoch += 1
 
             # ---- progress row
