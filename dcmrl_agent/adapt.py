@@ -40,24 +40,13 @@ import numpy as np
 import torch
 
 from dcmrl_agent.common.collect import EpisodeResult, collect_episodes
-from dcmrl_agent.common.config import ConfigError, lookup_preset
+from dcmrl_agent.common.config import ConfigError, lookup_preset, with_counts
 from dcmrl_agent.common.envs import FixedTask, domain_of_env, make_env
 from dcmrl_agent.common.nets import fast_adam_kwargs, polyak_update_
 from dcmrl_agent.common.run import EpisodeLog, Run, adapt_record
 from dcmrl_agent.common.utils import EPISODE_FIELDS as BASE_EPISODE_FIELDS
 from dcmrl_agent.common.utils import resolve_device
-from dcmrl_agent.common.validation import (
-    BATCH,
-    BUFFER,
-    FINITE,
-    LR,
-    STEPS,
-    Checks,
-    between,
-    non_negative,
-    one_of,
-    validate,
-)  # fmt: skip
+from dcmrl_agent.common.validation import STEPS, CheckedConfig, Checks, between, non_negative
 from dcmrl_agent.meta.actor_critic import actor_critic_losses
 from dcmrl_agent.meta.agent import MetaAgent, load_meta_agent
 from dcmrl_agent.meta.buffers import episode_features
@@ -71,7 +60,7 @@ RESUME_KEYS = ("agent", "optimizer", "log_kl_coef", "buffer", "context", "episod
 
 
 @dataclass(frozen=True)
-class AdaptConfig:
+class AdaptConfig(CheckedConfig):
     """Meta-test settings: conditioning, then KL-regularised SAC fine-tuning on one target task."""
 
     domain: str = "maze"
@@ -112,14 +101,8 @@ class AdaptConfig:
     checkpoint_every: int = 10
 
     CHECKS: ClassVar[Checks] = {
-        "domain": one_of("maze", "kitchen"), "condition_episodes": between(0, 10_000_000), "episodes": between(0, 10_000_000),
-        "context_transitions": STEPS, "max_episode_steps": STEPS, "target_kl": FINITE, "kl_clip": non_negative(),
-        "init_kl_coef": non_negative(), "learning_starts": STEPS, "lr": LR, "batch_size": BATCH, "buffer_size": BUFFER,
-        "gradient_steps": between(0, 10_000), "checkpoint_every": between(1, 10_000_000),
+        "context_transitions": STEPS, "init_kl_coef": non_negative(), "gradient_steps": between(0, 10_000),
     }  # fmt: skip
-
-    def __post_init__(self) -> None:
-        validate(self)
 
 
 def _adapt_paper(domain: str) -> AdaptConfig:
@@ -301,13 +284,9 @@ def adapt(
                 log.write(ep, True)
 
         # ---- 2. task inference from the conditioning transitions
-        if state is not None:
-            context = state["context"].to(dev)
-        elif cond and sum(e.high_level_steps for e in cond) > 0:
-            context = infer_context(agent, cond, config.context_transitions, run.gen)
-        else:
-            context = torch.zeros(meta_cfg.context_dim, device=dev)
-        run.write_json("context.json", {"context": context.tolist()})
+        context = run.fixed_context(
+            state, cond, lambda: infer_context(agent, cond, config.context_transitions, run.gen), meta_cfg.context_dim, dev
+        )
         ctx_row = context.detach()[None]
 
         # ---- 3. fine-tuning: KL-regularised SAC with the context fixed
@@ -324,9 +303,10 @@ def adapt(
             buffer.load_state_dict(state["buffer"])
         else:  # conditioning done: a resumed run starts from here
             save_adapt_checkpoint(run, agent, optimizer, log_alpha, buffer, context, log)
-        n_done = log.episode - n_cond  # fine-tuning episodes already done
-        bar = run.progress_bar(config.episodes, n_done, f"adapt task {task}", "episode", progress_bar)
-        for i in range(n_done, config.episodes):
+        for _ in run.finetune_episodes(
+            log, n_cond, config.episodes, config.checkpoint_every, f"adapt task {task}", progress_bar,
+            lambda: save_adapt_checkpoint(run, agent, optimizer, log_alpha, buffer, context, log),
+        ):  # fmt: skip
             agent.eval()
             (ep,) = collect_episodes(
                 envs[:1], lambda obs, idx: agent.policy_dist(obs, ctx_row.expand(obs.shape[0], -1)), skills.act,
@@ -337,9 +317,6 @@ def adapt(
                 buffer.add_batch(ep.obs, ep.skills, ep.rewards, ep.next_obs, ep.terminated)
             if len(buffer) >= max(config.learning_starts, 1):
                 finetune_updates(agent, buffer, optimizer, log_alpha, ctx_row, config, ep.high_level_steps * config.gradient_steps, run.gen)
-            if (i + 1) % config.checkpoint_every == 0 or i + 1 == config.episodes:
-                save_adapt_checkpoint(run, agent, optimizer, log_alpha, buffer, context, log)
-            bar.update(1)
     run.write_npz("trajectories.npz", log.trajectories)
     return AdaptResult(
         out_dir=out_dir, context=[float(x) for x in context.tolist()],
@@ -350,14 +327,4 @@ def adapt(
 
 def adapt_config_from(preset_name: str, domain: str, condition_episodes: Optional[int], episodes: Optional[int]) -> AdaptConfig:
     """The preset with the CLI's ``--condition-episodes`` / ``--episodes`` applied."""
-    config = adapt_preset(preset_name, domain)
-    changes: dict[str, Any] = {}
-    if condition_episodes is not None:
-        if condition_episodes < 0:
-            raise ConfigError(f"--condition-episodes must be >= 0, got {condition_episodes}")
-        changes["condition_episodes"] = condition_episodes
-    if episodes is not None:
-        if episodes < 0:
-            raise ConfigError(f"--episodes must be >= 0, got {episodes}")
-        changes["episodes"] = episodes
-    return dataclasses.replace(config, **changes)
+    return with_counts(adapt_preset(preset_name, domain), condition_episodes=condition_episodes, episodes=episodes)

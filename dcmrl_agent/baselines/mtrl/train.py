@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any, Optional
 
 import numpy as np
@@ -46,9 +45,9 @@ from dcmrl_agent.common.envs import check_skills_domain, domain_of_env, make_env
 from dcmrl_agent.common.nets import (
     fast_adam_kwargs,
     kl_diag_gaussians,
-    polyak_update_,
+    update_and_track,
 )
-from dcmrl_agent.common.run import Run, skills_record, stop_epoch
+from dcmrl_agent.common.run import EpochsResult, Run, end_epoch, skills_record, stop_epoch
 from dcmrl_agent.common.utils import resolve_device
 from dcmrl_agent.rl.replay import ReplayBuffer
 
@@ -65,12 +64,8 @@ def progress_fields() -> list[str]:
     ]  # fmt: skip
 
 
-@dataclass(frozen=True)
-class MTRLResult:
-    out_dir: str
-    epoch: int
-    total_epochs: int
-    last_row: dict[str, Any] = field(default_factory=dict)
+class MTRLResult(EpochsResult):
+    """What :func:`train_mtrl` returns."""
 
 
 def mtrl_tasks(env_id: str, config: MTRLConfig) -> list[int]:
@@ -207,13 +202,8 @@ def train_mtrl(
             for _ in range(n_updates):
                 obs, z, r, nxt, term, prior = task_batches(buffers, config.batch_per_task, run.gen)
                 stats = mtrl_losses(agent, obs, z, r, nxt, term, run.gen, prior)  # type: ignore[arg-type]
-                optimizer.zero_grad(set_to_none=True)
-                stats.pop("total").backward()
-                optimizer.step()
-                polyak_update_(agent.critic_target, agent.critic, config.tau)
+                update_and_track(optimizer, stats, agent.critic_target, agent.critic, config.tau, sums)
                 updates += 1
-                for key, value in stats.items():
-                    sums[key] = sums.get(key, 0.0) + value.detach()
             epoch += 1
 
             # ---- the shared policy on every task, every eval_every epochs; the progress row
@@ -228,11 +218,9 @@ def train_mtrl(
                 **last_eval, **{k: float(v) / n_updates for k, v in sums.items()}, "kl/shared_to_prior": shared_prior_kl,
                 "time_s": round(run.elapsed(), 3),
             }  # fmt: skip
-            progress.write(row)
             last_row = row
-            bar.update(1)
-            bar.set_postfix(task=f"{row['task_success']:.2f}", shared=f"{row['shared_success']:.2f}")
-            if epoch % config.checkpoint_every == 0 or epoch == stop_at:
+            postfix = {"task": f"{row['task_success']:.2f}", "shared": f"{row['shared_success']:.2f}"}
+            if end_epoch(progress, bar, row, epoch, stop_at, config.checkpoint_every, **postfix):
                 save_mtrl_checkpoint(run, agent, optimizer, buffers, epoch, env_steps, episodes, updates, last_eval)
     return MTRLResult(out_dir, epoch, config.epochs, last_row)
 

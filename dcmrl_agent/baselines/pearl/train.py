@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any, Optional
 
 import torch
@@ -48,10 +47,10 @@ from dcmrl_agent.common.config import ConfigError, to_dict
 from dcmrl_agent.common.envs import domain_of_env, make_env
 from dcmrl_agent.common.nets import (
     fast_adam_kwargs,
-    polyak_update_,
     rsample,
+    update_and_track,
 )
-from dcmrl_agent.common.run import Run, mean_of, stop_epoch
+from dcmrl_agent.common.run import EpochsResult, Run, end_epoch, mean_of, stop_epoch
 from dcmrl_agent.common.utils import resolve_device
 
 #: what a resumable PEARL checkpoint holds (besides the generators)
@@ -88,12 +87,8 @@ def run_record(
     return record
 
 
-@dataclass(frozen=True)
-class PearlResult:
-    out_dir: str
-    epoch: int
-    total_epochs: int
-    last_row: dict[str, Any] = field(default_factory=dict)
+class PearlResult(EpochsResult):
+    """What :func:`meta_train_pearl` returns."""
 
 
 def pearl_tasks(env_id: str, config: PearlConfig, env_kwargs: Mapping[str, Any]) -> tuple[list[int], int, int]:
@@ -222,13 +217,8 @@ def meta_train_pearl(
             agent.train()
             for _ in range(config.updates_per_epoch):
                 stats = pearl_losses(agent, sample_batch(agent, buffers, n_tasks, run), run.gen)
-                optimizer.zero_grad(set_to_none=True)
-                stats.pop("total").backward()
-                optimizer.step()
-                polyak_update_(agent.critic_target, agent.critic, config.tau)
+                update_and_track(optimizer, stats, agent.critic_target, agent.critic, config.tau, sums)
                 updates += 1
-                for key, value in stats.items():
-                    sums[key] = sums.get(key, 0.0) + value.detach()
             epoch += 1
 
             # ---- progress row
@@ -237,11 +227,9 @@ def meta_train_pearl(
                 **epoch_means(results, sums, max(config.updates_per_epoch, 1)),
                 "temperature": float(agent.log_alpha.detach().exp()), "time_s": round(run.elapsed(), 3),
             }  # fmt: skip
-            progress.write(row)
             last_row = row
-            bar.update(1)
-            bar.set_postfix(post=f"{row['posterior_return']:.3g}", prior=f"{row['prior_return']:.3g}")
-            if epoch % config.checkpoint_every == 0 or epoch == stop_at:
+            postfix = {"post": f"{row['posterior_return']:.3g}", "prior": f"{row['prior_return']:.3g}"}
+            if end_epoch(progress, bar, row, epoch, stop_at, config.checkpoint_every, **postfix):
                 save_pearl_checkpoint(run, agent, optimizer, buffers, epoch, env_steps, episodes, updates)
     return PearlResult(out_dir, epoch, config.epochs, last_row)
 
