@@ -284,8 +284,7 @@ def start_run(
 
     Call it only once every input is checked: a run directory is created here, not before, and this
     process takes its writer lock (:func:`~dcmrl_agent.common.locks.hold_run_lock`; released by
-    :meth:`~dcmrl_agent.common.run.Run.close` or :func:`~dcmrl_agent.common.locks.releases_run_lock`,
-    else when the process ends).
+    :meth:`~dcmrl_agent.common.run.Run.close`, else when the process ends).
     Returns the keys of ``may_differ`` that differ from the resumed run's.
 
     Raises:

@@ -5,13 +5,7 @@ No torch here: the benchmark runner takes its lock before it imports anything he
 
 from __future__ import annotations
 
-import functools
-import inspect
 import os
-from collections.abc import Callable
-from typing import Any, TypeVar
-
-_F = TypeVar("_F", bound=Callable[..., Any])
 
 
 class FolderLockedError(RuntimeError):
@@ -69,20 +63,3 @@ def release_run_lock(directory: str | os.PathLike[str]) -> None:
     fd = _HELD.pop(os.path.realpath(os.fspath(directory)), None)
     if fd is not None:
         os.close(fd)
-
-
-def releases_run_lock(fn: _F) -> _F:
-    """Decorate a training function that calls ``start_run`` itself (not through a
-    :class:`~dcmrl_agent.common.run.Run`): the lock on its ``out_dir`` is released when it returns or
-    raises, so that the folder's writer lock lasts as long as the call, as a ``Run``'s does."""
-    signature = inspect.signature(fn)
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        out_dir = signature.bind(*args, **kwargs).arguments["out_dir"]
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            release_run_lock(out_dir)
-
-    return wrapper  # type: ignore[return-value]

@@ -165,13 +165,19 @@ class Run:
         self.changed = start_run(self.out_dir, record, self.has_run, may_differ)
         return self.changed
 
-    def resume_state(self, required_keys: Iterable[str] = (), map_location: Optional[str | torch.device] = "cpu") -> Optional[dict[str, Any]]:
+    def resume_state(
+        self, required_keys: Iterable[str] = (), map_location: Optional[str | torch.device] = "cpu", rngs: bool = True
+    ) -> Optional[dict[str, Any]]:
         """The checkpoint of the run being resumed (``None`` for a fresh run), with the RNGs and the clock restored from it.
 
         Call it after the models are built (their initialisation draws from ``gen``), before the loop.
+        ``rngs=False``: a loop whose learner keeps its own generators in its state (SPiRL's
+        :func:`~dcmrl_agent.rl.sac.learn`, SB3's SAC) saves the checkpoint itself; only the state is read.
         """
         if not (self.has_run and os.path.exists(self.checkpoint_path)):
             return None
+        if not rngs:
+            return load_checkpoint(self.checkpoint_path, list(required_keys), map_location=map_location)
         state = load_checkpoint(self.checkpoint_path, [*required_keys, *RNG_KEYS], map_location=map_location)
         set_numpy_rng_state(self.rng, state["numpy_rng"])
         set_torch_rng_state(self.gen, state["torch_rng"])

@@ -17,14 +17,14 @@ latent dimensions and averaged over the batch.
 
 :func:`pretrain_skills` is the training loop (CleanRL style, top to bottom). A run directory holds
 ``config.json``, ``progress.csv`` and ``checkpoint.pt``; a run resumes exactly (model, optimiser,
-both random generators, step, running averages) from its last checkpoint.
+both random generators, step, running averages) from its last checkpoint; the scaffolding (refuse /
+start / resume, checkpoint with the generators, logs) is the :class:`~dcmrl_agent.common.run.Run`.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import time
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -32,24 +32,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from dcmrl_agent.common.checkpoint import (
-    CHECKPOINT_NAME,
-    check_seed,
-    load_checkpoint,
-    numpy_rng_state,
-    refuse_existing_run,
-    save_checkpoint,
-    set_numpy_rng_state,
-    set_torch_rng_state,
-    start_run,
-    torch_rng_state,
-)
 from dcmrl_agent.common.config import SkillConfig, to_dict
-from dcmrl_agent.common.locks import releases_run_lock
-from dcmrl_agent.common.nets import (
-    init_params_,
-)
-from dcmrl_agent.common.utils import CSVLog, resolve_device
+from dcmrl_agent.common.nets import init_params_
+from dcmrl_agent.common.run import Run
+from dcmrl_agent.common.utils import resolve_device
 from dcmrl_agent.skills.data import ChunkSampler, dataset_digest, load_episodes, split_episodes
 from dcmrl_agent.skills.model import STAGE, SkillModel
 
@@ -83,7 +69,6 @@ class SkillTrainResult:
 
 
 # --------------------------------------------------------------------------------- training loop
-@releases_run_lock
 def pretrain_skills(
     config: SkillConfig,
     dataset_id: str,
@@ -116,13 +101,11 @@ def pretrain_skills(
         DatasetError: the dataset does not fit the config.
     """
     out_dir = os.fspath(out_dir)
-    check_seed(seed)
     if max_steps is not None and max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     dev = resolve_device(device)
-    ckpt_path = os.path.join(out_dir, CHECKPOINT_NAME)
     record = _run_record(config, dataset_id, seed)
-    has_run = refuse_existing_run(out_dir, resume)
+    run = Run(out_dir, resume=resume, seed=seed)  # its generators seed the network, the chunks and the noise
 
     # ---- data: episodes -> train / validation chunk samplers (checked before the run directory is made)
     episodes = load_episodes(dataset_id, config)
@@ -132,64 +115,37 @@ def pretrain_skills(
     val_rng = np.random.default_rng([seed, 0xDA7A])
     n_val = len(val) if config.val_chunks <= 0 else min(config.val_chunks, len(val))
     val_obs, val_act = (torch.as_tensor(x, device=dev) for x in val.chunks(np.sort(val_rng.choice(len(val), n_val, replace=False))))
-    record["dataset_sha256"] = dataset_digest(dataset_id)  # resuming on other data is refused by start_run
+    record["dataset_sha256"] = dataset_digest(dataset_id)  # resuming on other data is refused by start
     steps_per_epoch = config.steps_per_epoch or max(1, len(train) // config.batch_size)
     total_steps = max(1, math.ceil(config.epochs * steps_per_epoch))
-    start_run(out_dir, record, has_run, may_differ=("config.epochs",))  # a finished run continues to more epochs
 
-    # ---- model, optimiser, generators (all from the seed)
-    torch_gen = torch.Generator().manual_seed(seed)
-    model = init_params_(SkillModel(config), torch_gen).to(dev)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    rng = np.random.default_rng(seed)
-    step = 0
-    sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior_kl": 0.0}
-    count = 0
-    elapsed = 0.0
-    metrics: dict[str, float] = {}
-    if has_run and os.path.exists(ckpt_path):
-        state = load_checkpoint(ckpt_path, ["model", "optimizer", "step", "numpy_rng", "torch_rng", "sums", "count"], map_location=dev)
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        set_numpy_rng_state(rng, state["numpy_rng"])
-        set_torch_rng_state(torch_gen, state["torch_rng"])
-        step, sums, count = int(state["step"]), dict(state["sums"]), int(state["count"])
-        elapsed = float(state.get("elapsed", 0.0))
-        metrics = dict(state.get("metrics", {}))
-    progress = CSVLog(os.path.join(out_dir, "progress.csv"), PROGRESS_FIELDS, truncate_after=step if step else -1, tensorboard=tensorboard)
+    with run:  # closes the log and the bar and releases the folder's writer lock, even on an error
+        run.start(record, may_differ=("config.epochs",))  # a finished run continues to more epochs
+        # ---- model, optimiser (from the run's generators), the state of a resumed run
+        model = init_params_(SkillModel(config), run.gen).to(dev)
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+        step, count = 0, 0
+        sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior_kl": 0.0}
+        metrics: dict[str, float] = {}
+        state = run.resume_state(["model", "optimizer", "step", "sums", "count"], map_location=dev)
+        if state is not None:
+            model.load_state_dict(state["model"])
+            optimizer.load_state_dict(state["optimizer"])
+            step, sums, count = int(state["step"]), dict(state["sums"]), int(state["count"])
+            metrics = dict(state.get("metrics", {}))
+        progress = run.log("progress.csv", PROGRESS_FIELDS, key="step", done=step, tensorboard=tensorboard)
+        stop_at = total_steps if max_steps is None else min(total_steps, max_steps)
+        bar = run.progress_bar(total_steps, step, "pretrain-skills", "step", progress_bar)
+        if step == 0:  # the untrained model's validation numbers: row 0 of progress.csv
+            model.eval()
+            progress.write({"step": 0, "epoch": 0.0, **model.validation_metrics(val_obs, val_act), "time_s": 0.0})
 
-    def checkpoint() -> None:
-        save_checkpoint(
-            ckpt_path,
-            {
-                "model": model.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "step": step,
-                "numpy_rng": numpy_rng_state(rng),
-                "torch_rng": torch_rng_state(torch_gen),
-                "sums": sums,
-                "count": count,
-                "elapsed": elapsed,
-                "metrics": metrics,
-                "total_steps": total_steps,
-            },
-        )
-
-    from tqdm.auto import tqdm
-
-    stop_at = total_steps if max_steps is None else min(total_steps, max_steps)
-    bar = tqdm(total=total_steps, initial=step, disable=not progress_bar, desc="pretrain-skills", unit="step")
-    t_start = time.perf_counter() - elapsed
-    if step == 0:  # the untrained model's validation numbers: row 0 of progress.csv
-        model.eval()
-        progress.write({"step": 0, "epoch": 0.0, **model.validation_metrics(val_obs, val_act), "time_s": 0.0})
-    try:
         while step < stop_at:
             # ---- one gradient step on a batch of chunks
             model.train()
-            obs_np, act_np = train.sample(config.batch_size, rng)
+            obs_np, act_np = train.sample(config.batch_size, run.rng)
             obs, act = torch.as_tensor(obs_np, device=dev), torch.as_tensor(act_np, device=dev)
-            losses = model.losses(obs, act, torch_gen)
+            losses = model.losses(obs, act, run.gen)
             optimizer.zero_grad(set_to_none=True)
             losses["loss"].backward()
             if config.grad_clip > 0:
@@ -206,15 +162,13 @@ def pretrain_skills(
                 model.eval()
                 metrics = {f"train_{k}": v / max(count, 1) for k, v in sums.items()}
                 metrics.update(model.validation_metrics(val_obs, val_act))
-                elapsed = time.perf_counter() - t_start
-                progress.write({"step": step, "epoch": step / steps_per_epoch, **metrics, "time_s": round(elapsed, 3)})
+                progress.write({"step": step, "epoch": step / steps_per_epoch, **metrics, "time_s": round(run.elapsed(), 3)})
                 bar.set_postfix(val_rec=f"{metrics['val_rec_mse']:.4f}", val_prior_kl=f"{metrics['val_prior_kl']:.3f}")
                 sums = dict.fromkeys(sums, 0.0)
                 count = 0
             if step % config.checkpoint_every == 0 or step == stop_at:
-                elapsed = time.perf_counter() - t_start
-                checkpoint()
-    finally:
-        bar.close()
-        progress.close()
+                run.save(
+                    model=model.state_dict(), optimizer=optimizer.state_dict(), step=step, sums=sums, count=count,
+                    metrics=metrics, total_steps=total_steps,
+                )  # fmt: skip
     return SkillTrainResult(out_dir=out_dir, step=step, total_steps=total_steps, last_metrics=dict(metrics))
