@@ -306,6 +306,18 @@ MUTATIONS: list[Mutation] = [
       "idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=gen_device).to(self.device)",
       "idx = torch.randint(0, max(self.size - 1, 1), (batch_size,), generator=generator, device=gen_device).to(self.device)",
       WEAK_SPOT_TESTS, "the replay buffer never samples its newest row"),
+    # ------------------------------------------------- issue 32: shipped inputs, quiet stages, shipped skills
+    M("stage-key-skips-shipped-skills", "benchmarks/stages.py",
+      'extra["skills_sha256"] = digest(suite.skills)', 'pass  # the shipped skills are not part of the key',
+      ("tests/test_stage_keys.py",), "a meta stage on shipped skills keeps its folder when the skills are re-exported"),
+    M("stage-commands-not-quiet", "benchmarks/stages.py",
+      '_set_env(QUIET_INTERRUPTS_ENV, "1")', "_set_env(QUIET_INTERRUPTS_ENV, None)",
+      ("tests/test_runner_flags.py::test_ctrl_c_stops_the_runner_and_its_workers_with_one_line",),
+      "on Ctrl-C every stage's command prints its own line beside the runner's"),
+    M("shipped-skills-unchecked", "dcmrl_agent/meta/agent.py",
+      '        if record.get("skills_sha256") and skills_digest(skills_dir) != record["skills_sha256"]:\n            raise CheckpointError(\n                f"the skills in',
+      '        if False:\n            raise CheckpointError(\n                f"the skills in',
+      ("tests/agent/test_provenance.py",), "a meta run whose recorded skills changed since is loaded anyway"),
 ]
 
 
