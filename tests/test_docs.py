@@ -110,3 +110,28 @@ def tables_sha(path: Path) -> str:
     import hashlib
 
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _architecture_modules() -> set[str]:
+    """The modules the architecture page's ``dcmrl_agent/`` tree names (folders by indentation)."""
+    block = (DOCS / "architecture.md").read_text().split("```\ndcmrl_agent/\n", 1)[1].split("```", 1)[0]
+    found, stack = set(), ["dcmrl_agent"]
+    for line in block.splitlines():
+        if not line.strip():
+            continue
+        depth = (len(line) - len(line.lstrip(" "))) // 2
+        names = re.match(r"((?:[\w.]+/?,\s*)*[\w.]+/?)(\s|$)", line.strip()).group(1).split(",")
+        del stack[depth:]
+        for name in (n.strip() for n in names):
+            if name.endswith("/"):
+                stack.append(name.rstrip("/"))
+            else:
+                found.add("/".join([*stack, name]))
+    return found
+
+
+def test_the_architecture_page_names_every_module_of_the_agent():
+    actual = {p.relative_to(ROOT).as_posix() for p in (ROOT / "dcmrl_agent").rglob("*.py") if p.name != "__init__.py"}
+    listed = _architecture_modules()
+    assert not actual - listed, f"modules missing from docs/architecture.md: {sorted(actual - listed)}"
+    assert not listed - actual, f"docs/architecture.md names modules that are gone: {sorted(listed - actual)}"
