@@ -36,7 +36,7 @@ from dcmrl_agent import stats
 #: the checkpoints of the tables (those the budget reaches)
 CHECKPOINTS = (30, 50, 100, 200, 500)
 #: where the probability of improvement is given
-POI_EPISODES = ("final", 50)
+POI_EPISODES = ("final", 30, 50)
 #: the metrics of the per-meta-training-seed rows
 PER_SEED_METRICS = ("conditioning", "ep30", "ep50", "final")
 
@@ -131,7 +131,7 @@ def method_pairs(methods: Sequence[str], base: Mapping[str, str]) -> list[tuple[
 
 
 def improvements(runs: Sequence[Run], window: int, seed: int = 0, reps: Optional[int] = None) -> list[dict[str, Any]]:
-    """P(X > Y) with its interval for every pair of methods per target env, at the final episode and at episode 50."""
+    """P(X > Y) with its interval for every pair of methods per target env, at the final episode and at episodes 30 and 50."""
     out = []
     kw = _kw(seed, reps)
     longest = max(len(r["score"]) for r in runs)

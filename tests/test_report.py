@@ -87,7 +87,7 @@ def test_report_scores_hand_made_episodes_csvs(tmp_path):
     poi = {(m, v): r for (m, metric, v), r in summary.items() if metric == "prob_improvement_final"}
     assert set(poi) == {("meta", "slow"), ("meta", "base"), ("slow", "base")}
     assert float(poi["meta", "base"]["mean"]) == 0.75  # task 0: 1 vs 0 always; task 1: 0 vs 0, a tie
-    assert ("meta", "prob_improvement_ep50", "base") in summary
+    assert ("meta", "prob_improvement_ep50", "base") in summary and ("meta", "prob_improvement_ep30", "base") in summary
 
     tidy = list(csv.DictReader((tmp_path / "results_tidy.csv").read_text().splitlines()))
     first = next(r for r in tidy if r["method"] == "meta")
@@ -96,7 +96,8 @@ def test_report_scores_hand_made_episodes_csvs(tmp_path):
     table = (tmp_path / "results.md").read_text()
     assert "| conditioning | ep 30 | ep 50 | final |" in table and "ep 100" not in table
     assert "| DCMRLMaze-target-v0 | meta | 4 | 1.00 [1.00, 1.00] | 0.50 [0.50, 0.50] |" in table
-    assert "| DCMRLMaze-target-v0 | meta | base | 0.75 [0.75, 0.75] | 0.75 [0.75, 0.75] | meta better |" in table
+    # P(X > Y) at the final window, at episode 30 (the first window after 20 conditioning episodes) and at 50
+    assert "| DCMRLMaze-target-v0 | meta | base | 0.75 [0.75, 0.75] | 0.50 [0.50, 0.50] | 0.75 [0.75, 0.75] | meta better |" in table
     for name in ("curves.png", "curves.svg", "profiles.png", "improvement.png"):
         assert (tmp_path / name).stat().st_size > 1000
 

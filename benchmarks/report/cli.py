@@ -30,7 +30,7 @@ Writes into ``OUT`` (or ``--out``):
 - ``summary.csv``: ``method, env, metric, mean, ci_low, ci_high, runs, versus`` with the metrics
   ``conditioning``, ``ep30``, ``ep50``, ... (the checkpoints the budget reaches), ``final``,
   ``median_final``, ``iqm_final`` (``mean`` holds the point estimate of each), and
-  ``prob_improvement_final`` / ``prob_improvement_ep50`` (P(method > versus)); for meta-learners
+  ``prob_improvement_final`` / ``_ep30`` / ``_ep50`` (P(method > versus)); for meta-learners
   read from the run folder, ``train_posterior`` / ``train_prior`` / ``train``: the meta-training's
   end level (training-task score over its last epochs, posterior-mode / prior-mode / all episodes;
   ``env`` = the meta-training env), the mean over meta-training seeds (``runs``) with a bootstrap
