@@ -269,3 +269,24 @@ def test_median_is_rliables_median_of_task_means_and_of_runs_when_pooled():
     pooled = stats.score_matrix([0, 1, 2], [0.0, 0.1, 0.9])  # one run per task: pooled
     assert stats.aggregate_estimates(pooled, ("median", "mean"), reps=100) == {
         "median": (pytest.approx(0.1), pytest.approx(0.0), pytest.approx(0.9)), "mean": (pytest.approx(1 / 3), pytest.approx(0.0), pytest.approx(0.9))}
+
+
+def test_seeds_run_in_two_sessions_report_together_and_a_run_twice_is_refused(tmp_path, capsys):
+    """Evidence that accumulates: a session's runs plus an earlier report's results_tidy.csv (other
+    seeds), or several tidy files, make one report; a trial present in two sources is refused."""
+    first, second = tmp_path / "session1", tmp_path / "session2"
+    for task in range(2):
+        _fake_trial(first, "base", task, 0, [1, 0] * 10)
+        _fake_trial(second, "base", task, 1, [0] * 20)
+    assert report_main([str(first), "--reps", "100"]) == 0
+    assert report_main([str(second), "--reps", "100", "--with-tidy", str(first / "results_tidy.csv")]) == 0
+    both = _summary(second / "summary.csv")
+    assert both["base", "final", ""]["runs"] == "4" and float(both["base", "final", ""]["mean"]) == 0.25
+    merged = tmp_path / "merged"
+    assert report_main(["--from-tidy", str(first / "results_tidy.csv"), str(tmp_path / "s2.csv"), "--out", str(merged)]) == 2
+    (tmp_path / "s2.csv").write_text((second / "results_tidy.csv").read_text())
+    assert report_main(["--from-tidy", str(first / "results_tidy.csv"), str(tmp_path / "s2.csv"), "--out", str(merged), "--reps", "100"]) == 2
+    assert "is in both" in capsys.readouterr().err  # second's tidy already holds first's runs
+    assert report_main([str(first), "--reps", "100", "--with-tidy", str(first / "results_tidy.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "run base/DCMRLMaze-target-v0/task0-seed0 is in both" in err[0]

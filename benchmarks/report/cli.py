@@ -1,7 +1,8 @@
 """Tables and plots of a benchmark run, scored as the papers do.
 
     python -m benchmarks.report OUT                      # the runner's output folder
-    python -m benchmarks.report --from-tidy OUT/results_tidy.csv --out DIR [--suite NAME]
+    python -m benchmarks.report --from-tidy OUT/results_tidy.csv [MORE.csv ...] --out DIR [--suite NAME]
+    python -m benchmarks.report OUT --with-tidy docs/results/SUITE/results_tidy.csv   # add another session's seeds
     python -m benchmarks.report --markdown DIR/summary.csv [--table results|improvement]   # print a docs table
 
 Reads every finished trial under ``OUT`` (``trial/**/stage.json`` with ``run/episodes.csv``) of the
@@ -105,10 +106,29 @@ def write_report(runs: list[dict[str, Any]], out: Path, window: int = 10, seed: 
     return table, written
 
 
+def merge_runs(*sources: Sequence[tuple[str, list[dict[str, Any]]]]) -> list[dict[str, Any]]:
+    """The runs of every ``(name, runs)`` source together; a run (method, env, task, seed) found in two
+    sources is a :class:`ValueError` naming both (the same trial reported twice would count twice)."""
+    seen: dict[tuple, str] = {}
+    merged: list[dict[str, Any]] = []
+    for name, runs in (item for group in sources for item in group):
+        for run in runs:
+            key = (run["method"], run["env"], run["task"], run["seed"])
+            if key in seen:
+                raise ValueError(f"run {run['method']}/{run['env']}/task{run['task']}-seed{run['seed']} is in both {seen[key]} and {name}")
+            seen[key] = name
+            merged.append(run)
+    return merged
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = OneLineParser(prog="python -m benchmarks.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", nargs="?", help="the output folder of python -m benchmarks.run")
-    parser.add_argument("--from-tidy", metavar="CSV", default=None, help="rebuild the report from a results_tidy.csv instead")
+    parser.add_argument("--from-tidy", metavar="CSV", nargs="+", default=None,
+                        help="rebuild the report from results_tidy.csv files instead (several: their runs together)")
+    parser.add_argument("--with-tidy", metavar="CSV", nargs="+", default=(),
+                        help="add the runs of earlier reports' results_tidy.csv files to those of OUT (e.g. other "
+                             "seeds run in another session); a run in two sources is refused")
     parser.add_argument("--out", dest="dest", metavar="DIR", default=None,
                         help="where the report goes (default: OUT, or the folder of --from-tidy's file)")
     parser.add_argument("--suite", default=None, help="with --from-tidy: the suite, to fill a missing meta_seed column")
@@ -134,19 +154,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print("benchmarks.report: error: give either a run folder OUT or --from-tidy CSV", file=sys.stderr)
         return 2
     try:
-        if args.from_tidy:
-            tidy = Path(args.from_tidy)
+        tidies = [Path(t) for t in (args.from_tidy or [])] + [Path(t) for t in args.with_tidy]
+        for tidy in tidies:
             if not tidy.is_file():
                 print(f"benchmarks.report: error: no file {tidy}", file=sys.stderr)
                 return 2
-            suite = None
-            if args.suite:
-                from benchmarks.suite import load_suite
+        suite = None
+        if args.suite:
+            from benchmarks.suite import load_suite
 
-                suite = load_suite(args.suite)
-            runs = load_tidy(tidy, suite)
-            run_dir = None
-            dest = Path(args.dest) if args.dest else tidy.parent
+            suite = load_suite(args.suite)
+        if args.from_tidy:
+            runs, run_dir = [], None
+            dest = Path(args.dest) if args.dest else tidies[0].parent
         else:
             run_dir = Path(args.out)
             if not run_dir.is_dir():
@@ -154,6 +174,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 return 2
             runs = load_runs(run_dir)
             dest = Path(args.dest) if args.dest else run_dir
+        runs = merge_runs([(str(run_dir), runs)] if run_dir is not None else [], [(str(t), load_tidy(t, suite)) for t in tidies])
     except ValueError as err:
         print(f"benchmarks.report: error: {err}", file=sys.stderr)
         return 2
