@@ -224,6 +224,28 @@ def select_methods(stages: list[Stage], names: Sequence[str]) -> list[Stage]:
     return [s for s in stages if s.key in wanted]
 
 
+def select_seeds(stages: list[Stage], seeds: Sequence[int]) -> list[Stage]:
+    """The meta-training and trial stages of the seeds given and every stage they need, in plan order
+    (a later session runs the other seeds; ``benchmarks.report --with-tidy`` reports them together).
+
+    Raises:
+        ValueError: a seed that no stage of the plan has, or no seed at all.
+    """
+    known = sorted({int(s.config["seed"]) for s in stages if s.kind in ("meta", "trial")})
+    unknown = [n for n in seeds if n not in known]
+    if unknown or not seeds:
+        raise ValueError(f"unknown seed {', '.join(map(str, unknown)) or '(none given)'}; the plan's seeds: {', '.join(map(str, known))}")
+    by_key = {s.key: s for s in stages}
+    wanted: set[str] = set()
+    todo = [s.key for s in stages if s.kind in ("meta", "trial") and int(s.config["seed"]) in seeds]
+    while todo:
+        key = todo.pop()
+        if key not in wanted:
+            wanted.add(key)
+            todo += list(by_key[key].deps)
+    return [s for s in stages if s.key in wanted]
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="python -m benchmarks.run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -241,6 +263,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--methods", default=None, metavar="NAME[,NAME...]",
         help="run only these methods' stages (and what they need); the plan and the report still cover the whole suite "
         "(e.g. --methods simpl-clip-q,dcmrl-q to finish one pair of a study before the next)",
+    )
+    parser.add_argument(
+        "--seeds", default=None, metavar="S[,S...]",
+        help="run only the meta-trainings and trials of these seeds (and what they need), e.g. --seeds 1 in a session "
+        "that adds a seed to an earlier one's report (python -m benchmarks.report OUT --with-tidy EARLIER/results_tidy.csv)",
     )  # fmt: skip
     parser.add_argument("--report", action="store_true", help="write the report (python -m benchmarks.report) at the end")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -287,6 +314,18 @@ def _main(argv: Optional[Sequence[str]] = None) -> int:
         except ValueError as err:
             print(f"benchmarks.run: error: --methods: {err}", file=sys.stderr)
             return 2
+    if args.seeds is not None:
+        try:
+            seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+        except ValueError:
+            print(f"benchmarks.run: error: --seeds: expected integers separated by commas, got {args.seeds!r}", file=sys.stderr)
+            return 2
+        try:
+            chosen = {s.key for s in select_seeds(stages, seeds)}
+        except ValueError as err:
+            print(f"benchmarks.run: error: --seeds: {err}", file=sys.stderr)
+            return 2
+        selected = [s for s in selected if s.key in chosen]
     if args.dry_run:  # a reader: no lock
         for s in selected:
             state = "done" if (out / s.dir / DONE).exists() else "failed" if (out / s.dir / FAILED).exists() else "todo"

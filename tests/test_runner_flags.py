@@ -118,3 +118,16 @@ def test_ctrl_c_stops_the_runner_and_its_workers_with_one_line(tmp_path):
     assert "Traceback" not in err
     lines = [line for line in err.splitlines() if "interrupted" in line]
     assert lines == [lines[-1]] and lines[0].startswith("benchmarks.run: interrupted (Ctrl-C)"), err
+
+
+def test_seeds_select_one_seed_and_what_it_needs(capsys):
+    """--seeds 1 (a session adding a seed to an earlier report) runs seed 1's meta-trainings and trials only."""
+    from benchmarks.run import main as run_main
+
+    assert run_main(["maze-evidence", "--dry-run", "--seeds", "1", "--methods", "dcmrl,spirl", "--out", "/nonexistent/x"]) == 0
+    listed = [line.split()[1] for line in capsys.readouterr().out.splitlines()]
+    assert listed and all("-seed1-" in s for s in listed)
+    assert {s.split("/")[0] for s in listed} == {"meta", "trial"} and sum(s.startswith("meta/") for s in listed) == 1
+    assert sum("/spirl/" in s for s in listed) == 10 and sum("/dcmrl/" in s for s in listed) == 10
+    assert run_main(["maze-evidence", "--dry-run", "--seeds", "7", "--out", "/nonexistent/x"]) == 2
+    assert "unknown seed 7; the plan's seeds: 0, 1, 2" in capsys.readouterr().err
