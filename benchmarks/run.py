@@ -93,7 +93,7 @@ def _stage_worker() -> None:
     """A pool worker dies with the runner (even by ``kill -9``) and leaves Ctrl-C to it: the runner stops
     the workers (SIGTERM, which each stage's command ends on quietly) and prints the one line."""
     from dcmrl_envs.argtypes import ignore_interrupts_in_worker
-    from dcmrl_envs.datasets.common import die_with_parent
+    from dcmrl_envs.datasets.workers import die_with_parent
 
     die_with_parent()
     ignore_interrupts_in_worker()

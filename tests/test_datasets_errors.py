@@ -143,7 +143,9 @@ def test_a_read_only_datasets_root_is_refused_before_generating(datasets, monkey
         return real(self, *args, **kwargs)
 
     monkeypatch.setattr(Path, "mkdir", read_only)
-    monkeypatch.setattr(common, "collect_episodes", lambda *a, **k: made.append(1))
+    from dcmrl_envs.datasets import maze as maze_data
+
+    monkeypatch.setattr(maze_data, "collect_episodes", lambda *a, **k: made.append(1))  # the binding the generator calls
     assert main(["maze", "--episodes", "2", "--dataset-id", "dcmrl/ro-v0", "--no-progress"]) == 2
     one_error_line(capsys, "Read-only file system", "read-only: pick another")
     assert made == []  # refused before any episode was generated

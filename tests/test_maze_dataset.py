@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dcmrl_envs.cli import main
-from dcmrl_envs.datasets import common
+from dcmrl_envs.datasets import common, workers
 from dcmrl_envs.datasets.maze import (
     MazeDatasetConfig,
     check_maze_dataset,
@@ -229,7 +229,7 @@ def test_config_errors():
     with pytest.raises(ValueError, match="cell_noise"):
         MazeDatasetConfig(episodes=1, cell_noise=0.6)
     with pytest.raises(ValueError, match="workers must be >= 1"):
-        list(common.generate_episodes(lambda: None, lambda s, i: None, [0], workers=0))
+        list(workers.generate_episodes(lambda: None, lambda s, i: None, [0], workers=0))
 
 
 def test_a_relative_datasets_path_works(tmp_path, monkeypatch):

@@ -21,14 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from dcmrl_envs.datasets.common import (
-    Episode,
-    GenerationSummary,
-    check_episode_arrays,
-    collect_episodes,
-    episode_rng,
-    generate_dataset,
-)
+from dcmrl_envs.datasets.common import Episode, check_episode_arrays, episode_rng, generate_dataset
+from dcmrl_envs.datasets.workers import GenerationSummary, collect_episodes
 from dcmrl_envs.tasks import KITCHEN_SUBTASKS
 
 DEFAULT_DATASET_ID = "dcmrl/kitchen-scripted-v0"

@@ -19,14 +19,8 @@ from typing import Any, Optional
 
 import numpy as np
 
-from dcmrl_envs.datasets.common import (
-    Episode,
-    GenerationSummary,
-    check_episode_arrays,
-    collect_episodes,
-    episode_rng,
-    generate_dataset,
-)
+from dcmrl_envs.datasets.common import Episode, check_episode_arrays, episode_rng, generate_dataset
+from dcmrl_envs.datasets.workers import GenerationSummary, collect_episodes
 from dcmrl_envs.maze.env import DCMRLMazeEnv
 from dcmrl_envs.maze.families import family_goals, family_names, paper_start, paper_success_radius
 from dcmrl_envs.maze.layout import cell_of, free_cells, is_free
