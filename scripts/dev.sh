@@ -39,6 +39,9 @@ case "$cmd" in
         "$VENV/bin/dcmrl" pretrained list
         "$PY" -m benchmarks.run maze-pretrained --out "$out/pretrained" --workers 2 --cpus-per-trial 1 --no-resume --no-progress --report
         echo "adaptation curves: $out/pretrained/curves.png, trajectories: $out/pretrained/trajectories.png"
+        # 3. the shipped kitchen DCMRL adapted to the three target orderings, beside SPiRL on the shipped kitchen skills
+        "$PY" -m benchmarks.run kitchen-pretrained --out "$out/kitchen" --workers 2 --cpus-per-trial 1 --no-resume --no-progress --report
+        echo "kitchen: $out/kitchen/results.md"
         # the whole pipeline from scratch on smoke-sized defaults (machinery, not performance):
         #   "$PY" -m benchmarks.run maze-demo --out "$out/pipeline" --no-resume --report
         ;;

@@ -49,7 +49,8 @@ def _export(run: Path, name: str, keys: list[str], record_changes: dict, descrip
     save_checkpoint(out / CHECKPOINT_NAME, {k: state[k] for k in keys})
     save_config_json(out, {**record, **record_changes})
     last = _last_progress(run)
-    keep = ("epoch", "step", "train_success", "prior_success", "posterior_success", "val_rec_mse", "val_prior_kl")
+    keep = ("epoch", "step", "train_success", "prior_success", "posterior_success", "train_return", "prior_return",
+            "posterior_return", "val_rec_mse", "val_prior_kl")
     size = sum(p.stat().st_size for p in out.iterdir())
     return {
         "name": name, "stage": record.get("stage"), "method": record.get("method"), "env": record.get("env"),
