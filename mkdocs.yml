@@ -61,6 +61,7 @@ nav:
   - Results:
       - results/README.md
       - maze-evidence: results/maze-evidence/README.md
+      - maze-evidence-v1: results/maze-evidence-v1/README.md
       - kitchen-evidence: results/kitchen-evidence/README.md
       - kitchen-quick: results/kitchen-quick/README.md
       - kitchen-skills: results/kitchen-skills/README.md
@@ -76,6 +77,7 @@ nav:
       - Kitchen runs on earlier skills: notes/2026-12-15-kitchen-earlier-skills.md
       - Kitchen skill beta rounds: notes/2026-12-19-kitchen-skill-beta-rounds.md
       - Meta update roofline: notes/2026-12-15-meta-update-roofline.md
+      - Evidence on two cores: notes/2026-12-22-evidence-on-two-cores.md
   - Architecture: architecture.md
   - Contributing: contributing.md
   - API reference: api.md
