@@ -213,9 +213,14 @@ def select_methods(stages: list[Stage], names: Sequence[str]) -> list[Stage]:
     unknown = [n for n in names if n not in known]
     if unknown or not names:
         raise ValueError(f"unknown method {', '.join(unknown) or '(none given)'}; the suite's methods: {', '.join(known)}")
+    return _with_inputs(stages, [s for s in stages if s.config.get("name") in names])
+
+
+def _with_inputs(stages: list[Stage], roots: Sequence[Stage]) -> list[Stage]:
+    """``roots`` and every stage they need (their inputs, transitively), in plan order."""
     by_key = {s.key: s for s in stages}
     wanted: set[str] = set()
-    todo = [s.key for s in stages if s.config.get("name") in names]
+    todo = [s.key for s in roots]
     while todo:
         key = todo.pop()
         if key not in wanted:
@@ -235,15 +240,7 @@ def select_seeds(stages: list[Stage], seeds: Sequence[int]) -> list[Stage]:
     unknown = [n for n in seeds if n not in known]
     if unknown or not seeds:
         raise ValueError(f"unknown seed {', '.join(map(str, unknown)) or '(none given)'}; the plan's seeds: {', '.join(map(str, known))}")
-    by_key = {s.key: s for s in stages}
-    wanted: set[str] = set()
-    todo = [s.key for s in stages if s.kind in ("meta", "trial") and int(s.config["seed"]) in seeds]
-    while todo:
-        key = todo.pop()
-        if key not in wanted:
-            wanted.add(key)
-            todo += list(by_key[key].deps)
-    return [s for s in stages if s.key in wanted]
+    return _with_inputs(stages, [s for s in stages if s.kind in ("meta", "trial") and int(s.config["seed"]) in seeds])
 
 
 def build_parser() -> argparse.ArgumentParser:
