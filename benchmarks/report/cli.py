@@ -106,12 +106,12 @@ def write_report(runs: list[dict[str, Any]], out: Path, window: int = 10, seed: 
     return table, written
 
 
-def merge_runs(*sources: Sequence[tuple[str, list[dict[str, Any]]]]) -> list[dict[str, Any]]:
+def merge_runs(sources: Sequence[tuple[str, list[dict[str, Any]]]]) -> list[dict[str, Any]]:
     """The runs of every ``(name, runs)`` source together; a run (method, env, task, seed) found in two
     sources is a :class:`ValueError` naming both (the same trial reported twice would count twice)."""
     seen: dict[tuple, str] = {}
     merged: list[dict[str, Any]] = []
-    for name, runs in (item for group in sources for item in group):
+    for name, runs in sources:
         for run in runs:
             key = (run["method"], run["env"], run["task"], run["seed"])
             if key in seen:
@@ -174,7 +174,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 return 2
             runs = load_runs(run_dir)
             dest = Path(args.dest) if args.dest else run_dir
-        runs = merge_runs([(str(run_dir), runs)] if run_dir is not None else [], [(str(t), load_tidy(t, suite)) for t in tidies])
+        own = [(str(run_dir), runs)] if run_dir is not None else []
+        runs = merge_runs(own + [(str(t), load_tidy(t, suite)) for t in tidies])
     except ValueError as err:
         print(f"benchmarks.report: error: {err}", file=sys.stderr)
         return 2
