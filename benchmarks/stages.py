@@ -237,7 +237,7 @@ def stage_command(
         raise ValueError(f"unknown stage kind {kind!r}")
     spec = registry.get(config["method"])
     if spec.family == "baseline-meta":
-        from benchmarks.stages_pearl import meta_argv, trial_argv
+        from benchmarks.stages_baselines import meta_argv, trial_argv
 
         return "dcmrl", (meta_argv if kind == "meta" else trial_argv)(config, input_dirs, common)
     trains = kind == "meta" or spec.family == "single-task"  # an adaptation takes its skills from the meta run

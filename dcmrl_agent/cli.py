@@ -118,7 +118,7 @@ def _baseline_sac(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------- meta-train, simpl, adapt
 def _meta_train(args: argparse.Namespace, simpl: bool) -> int:
-    from dcmrl_agent.baselines.pearl_cli import training_options
+    from dcmrl_agent.cli_options import training_options
     from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
     from dcmrl_agent.meta.config import meta_preset, simpl_config, with_switches
@@ -175,7 +175,8 @@ def _last_progress_row(out_dir: str) -> dict[str, float]:
 def _adapt(args: argparse.Namespace) -> int:
 
     from dcmrl_agent.adapt import adapt, adapt_config_from
-    from dcmrl_agent.baselines.pearl_cli import adapt_other, env_kwargs_arg
+    from dcmrl_agent.baselines.cli import adapt_other
+    from dcmrl_agent.cli_options import env_kwargs_arg
     from dcmrl_agent.common.checkpoint import load_config_json
     from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
@@ -323,7 +324,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 def _baseline_pearl_mtrl(args: argparse.Namespace) -> int:
-    from dcmrl_agent.baselines.pearl_cli import run_baseline
+    from dcmrl_agent.baselines.cli import run_baseline
 
     return run_baseline(args)
 

@@ -148,7 +148,7 @@ def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
         help="where the meta-training run's skills are now, if their folder was moved (default: the path it recorded)",
     )  # fmt: skip
     a.add_argument("--resume", action="store_true", help="continue the run in --out exactly from its checkpoint")
-    from dcmrl_agent.baselines.pearl_cli import add_adapt_options
+    from dcmrl_agent.baselines.cli import add_adapt_options
 
     add_adapt_options(a)
     _add_common(a)
@@ -159,7 +159,8 @@ def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from dcmrl_agent.baselines.pearl_cli import add_baseline_parsers, add_set_option
+    from dcmrl_agent.baselines.cli import add_baseline_parsers
+    from dcmrl_agent.cli_options import add_set_option
 
     """The argument parser of ``dcmrl`` (exposed for documentation and tests)."""
     from dcmrl_envs import __version__

@@ -29,7 +29,7 @@ from typing import Any, Optional
 #: ``single-task``: no meta-training; each trial trains the method on its target task (``dcmrl baseline NAME``);
 #: ``skill-meta``: meta-training over the skills, trials run ``dcmrl adapt`` (DCMRL's code path);
 #: ``baseline-meta``: a baseline's meta-training (``dcmrl baseline NAME``), trials run ``dcmrl adapt``,
-#: which dispatches on the meta run to the baseline's own meta-test (``benchmarks.stages_pearl``)
+#: which dispatches on the meta run to the baseline's own meta-test (``benchmarks.stages_baselines``)
 FAMILIES = ("single-task", "skill-meta", "baseline-meta")
 
 

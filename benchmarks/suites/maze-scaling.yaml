@@ -13,7 +13,7 @@ description: >-
   stored goal-reaching transition in every task's batch). Each meta-training records its CPU time
   (progress.csv cpu_s) and the context diagnostics; each is adapted to the 10 target tasks (20
   conditioning + 80 fine-tuning episodes, adaptation seed 0). The report is
-  python -m benchmarks.scaling (docs/results/maze-scaling/).
+  python -m benchmarks.diagnostics.scaling (docs/results/maze-scaling/).
 domain: maze
 # every setting spells out its sizes: the study ran from commit c19f99a where `quick` was the preset before
 # the study chose the current one (posterior sets 256 of 2000, warm-up 512, no goal forcing), so that

@@ -1,4 +1,4 @@
-"""``dcmrl baseline mtrl`` and ``dcmrl adapt --meta MTRL_RUN`` (registered by :mod:`dcmrl_agent.baselines.pearl_cli`).
+"""``dcmrl baseline mtrl`` and ``dcmrl adapt --meta MTRL_RUN`` (registered by :mod:`dcmrl_agent.baselines.cli`).
 
     dcmrl baseline mtrl --env TRAIN_ID --skills DIR --preset P --seed S --out DIR [--resume] [--print-config]
     dcmrl adapt --meta MTRL_RUN --env ID --task K --episodes N ...
@@ -22,7 +22,7 @@ def run_mtrl(args: argparse.Namespace) -> int:
     """``dcmrl baseline mtrl``."""
     from dcmrl_agent.baselines.mtrl.config import mtrl_config_from
     from dcmrl_agent.baselines.mtrl.train import train_mtrl
-    from dcmrl_agent.baselines.pearl_cli import print_config, training_options
+    from dcmrl_agent.cli_options import print_config, training_options
     from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
 
@@ -42,7 +42,7 @@ def adapt_mtrl_command(args: argparse.Namespace, preset: str, domain: str) -> in
     """``dcmrl adapt`` for an MTRL ``--meta`` run: SPiRL starting from the shared policy."""
     from dcmrl_agent.baselines.mtrl.adapt import finetune_mtrl
     from dcmrl_agent.baselines.mtrl.config import finetune_config_from
-    from dcmrl_agent.baselines.pearl_cli import print_config
+    from dcmrl_agent.cli_options import print_config
     from dcmrl_agent.common.config import ConfigError
 
     if args.no_fine_tune or args.from_scratch or args.env_kwargs:

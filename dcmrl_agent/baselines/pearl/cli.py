@@ -1,4 +1,4 @@
-"""``dcmrl baseline pearl`` and ``dcmrl adapt --meta PEARL_RUN`` (registered by :mod:`dcmrl_agent.baselines.pearl_cli`).
+"""``dcmrl baseline pearl`` and ``dcmrl adapt --meta PEARL_RUN`` (registered by :mod:`dcmrl_agent.baselines.cli`).
 
     dcmrl baseline pearl --env ID --preset P --seed S --out DIR [--resume] [--print-config] [--env-kwargs JSON]
     dcmrl adapt --meta PEARL_RUN --env ID --task K [--no-fine-tune | --from-scratch] ...
@@ -31,7 +31,7 @@ def run_pearl(args: argparse.Namespace) -> int:
     """``dcmrl baseline pearl``."""
     from dcmrl_agent.baselines.pearl.config import pearl_config_from
     from dcmrl_agent.baselines.pearl.train import meta_train_pearl
-    from dcmrl_agent.baselines.pearl_cli import env_kwargs_arg, print_config, training_options
+    from dcmrl_agent.cli_options import env_kwargs_arg, print_config, training_options
     from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
 
@@ -51,7 +51,7 @@ def adapt_pearl_command(args: argparse.Namespace, preset: str, domain: str) -> i
     """``dcmrl adapt`` for a PEARL ``--meta`` run."""
     from dcmrl_agent.baselines.pearl.adapt import adapt_pearl
     from dcmrl_agent.baselines.pearl.config import pearl_adapt_config_from
-    from dcmrl_agent.baselines.pearl_cli import env_kwargs_arg, print_config
+    from dcmrl_agent.cli_options import env_kwargs_arg, print_config
     from dcmrl_agent.common.config import apply_overrides
 
     config = pearl_adapt_config_from(
