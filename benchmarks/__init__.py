@@ -7,5 +7,5 @@
     stages_baselines.py the stage commands of the baselines' meta-training family (PEARL's three, MTRL)
     report/          python -m benchmarks.report OUT: tables, plots, MANIFEST.json (scoring: dcmrl_agent.scoring)
     perf/            speed benchmarks (bench_*.py; their JSON under docs/benchmarks/)
-    diagnostics/     the compute study's report, the context probe, the kitchen skill replay
+    diagnostics/     the compute study's report, the context probe, the frozen-context meta-test, the kitchen skill replay
 """

@@ -121,3 +121,39 @@ def test_the_context_probe_tool_reads_a_finished_meta_training(tmp_path, untrain
     printed = capsys.readouterr().out
     assert "| 8 |" in printed and "another task's context" in printed
     assert probe_main([str(tmp_path / "nothing")]) == 2
+
+
+def test_the_frozen_context_tool_runs_the_meta_test_without_updates(tmp_path, untrained_skills, capsys):
+    import json
+
+    import pandas as pd
+
+    from benchmarks.diagnostics.frozen_context import main as frozen_main
+    from dcmrl_agent.cli import main
+
+    skills = untrained_skills(tmp_path / "skills")
+    meta = str(tmp_path / "meta")
+    assert main(["meta-train", "--env", "DCMRLMaze-train10-v0", "--skills", skills, "--preset", "smoke", "--out", meta,
+                 "--device", "cpu", "--no-progress"]) == 0  # fmt: skip
+    out = tmp_path / "frozen"
+    argv = [meta, "--env", "DCMRLMaze-train10-v0", "--tasks", "0-1", "--condition-episodes", "2", "--episodes", "2", "--out", str(out)]
+    assert frozen_main(argv) == 0
+    result = json.loads((out / "frozen_context.json").read_text())
+    assert sorted(result["tasks"]) == ["0", "1"] and all(r["episodes"] == 2 for r in result["tasks"].values())
+    assert json.loads((out / "task0" / "config.json").read_text())["config"]["gradient_steps"] == 0
+    # the conditioning episodes are a trial's of the same seed: the same rows as a plain adapt run
+    assert main(["adapt", "--meta", meta, "--env", "DCMRLMaze-train10-v0", "--task", "0", "--condition-episodes", "2",
+                 "--episodes", "2", "--out", str(tmp_path / "trial"), "--device", "cpu", "--no-progress"]) == 0  # fmt: skip
+    frozen, trial = (pd.read_csv(d / "episodes.csv") for d in (out / "task0", tmp_path / "trial"))
+    pd.testing.assert_frame_equal(frozen[frozen.conditioning == 1], trial[trial.conditioning == 1])
+    # a second call reads the finished tasks instead of running them again
+    stamp = (out / "task0" / "episodes.csv").stat().st_mtime_ns
+    capsys.readouterr()
+    assert frozen_main(argv) == 0 and (out / "task0" / "episodes.csv").stat().st_mtime_ns == stamp
+    assert "| mean |" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as bad:
+        frozen_main([meta, "--env", "DCMRLMaze-train10-v0", "--tasks", "3-1", "--out", str(out)])
+    assert bad.value.code == 2
+    assert frozen_main([meta, "--env", "DCMRLKitchen-target-v0", "--tasks", "0", "--out", str(tmp_path / "k")]) == 2
+    err = capsys.readouterr().err
+    assert "3-1" in err and "kitchen" in err and "Traceback" not in err
