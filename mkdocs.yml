@@ -78,6 +78,7 @@ nav:
       - Kitchen skill beta rounds: notes/2026-12-19-kitchen-skill-beta-rounds.md
       - Meta update roofline: notes/2026-12-15-meta-update-roofline.md
       - Evidence on two cores: notes/2026-12-22-evidence-on-two-cores.md
+      - The context does not transfer: notes/2026-12-22-frozen-context.md
   - Architecture: architecture.md
   - Contributing: contributing.md
   - API reference: api.md
