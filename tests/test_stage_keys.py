@@ -2,7 +2,7 @@
 
 ``tests/stage_keys.json`` holds the stage folders (``KIND/NAME-KEY``) that :func:`benchmarks.stages.plan`
 gave for ``maze-evidence`` and ``maze-scaling`` before the method registry (:mod:`dcmrl_agent.methods`)
-replaced the runner's hand-kept method tuples. A refactor of the runner, the registry or a preset that
+replaced the runner's hand-kept method tuples, and for ``maze-epochs`` when it was added. A refactor of the runner, the registry or a preset that
 changes one of them would make the study start those stages over: if a change is meant, say so in the
 changelog and regenerate the file.
 """
