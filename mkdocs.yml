@@ -68,6 +68,7 @@ nav:
       - pearl-sanity: results/pearl-sanity/README.md
       - maze-quick: results/maze-quick/README.md
       - maze-scaling: results/maze-scaling/README.md
+      - maze-epochs: results/maze-epochs/README.md
   - Performance: performance.md
   - Notes:
       - notes/index.md

@@ -36,7 +36,10 @@ REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "docs" / "results"
 KINDS = ("results", "improvement")
 #: how the docs name the suites' variants (a registered method by its registry label: :func:`name`)
-VARIANT_NAMES = {"simpl-clip": "SiMPL + critic clip", "simpl-clip-goal": "SiMPL + clip + goal forcing", "sac-scratch": "SAC from scratch"}
+VARIANT_NAMES = {
+    "simpl-clip": "SiMPL + critic clip", "simpl-clip-goal": "SiMPL + clip + goal forcing", "sac-scratch": "SAC from scratch",
+    "dcmrl-e200": "DCMRL, 200 epochs", "simpl-clip-e200": "SiMPL + clip, 200 epochs",
+}  # fmt: skip
 BLOCK = re.compile(r"(<!-- table:(?P<suite>[A-Za-z0-9_.-]+?)(?::(?P<kind>[a-z]+))? -->\n)(?P<body>.*?)(<!-- /table -->)", re.S)
 
 Cell = tuple[float, float, float]
