@@ -159,10 +159,9 @@ def _add_meta_subcommands(sub: Any, baseline_sub: Any) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``dcmrl`` (exposed for documentation and tests)."""
     from dcmrl_agent.baselines.cli import add_baseline_parsers
     from dcmrl_agent.cli_options import add_set_option
-
-    """The argument parser of ``dcmrl`` (exposed for documentation and tests)."""
     from dcmrl_envs import __version__
 
     parser = OneLineParser(prog="dcmrl", description="DCMRL agents: skill pre-training, DCMRL meta-training and adaptation, and the baselines (SAC, SPiRL, SiMPL).")
