@@ -15,7 +15,8 @@ success (``progress.csv``); on the target tasks it is what the first fine-tuning
 Writes ``DIR/task{K}/`` (each an ``adapt`` run folder: ``episodes.csv``, ``context.json``) and
 ``DIR/frozen_context.json``; prints a table: per task the conditioning and frozen-context success,
 and their means over tasks with 95% bootstrap intervals (tasks resampled). A task whose folder
-already holds ``episodes.csv`` is read, not rerun, so an interrupted call continues.
+holds all its episodes is read, not rerun; an interrupted one resumes from its checkpoint, so an
+interrupted call continues.
 """
 
 from __future__ import annotations
@@ -59,6 +60,15 @@ def mean_interval(values: Sequence[float], seed: int = 0) -> list[float]:
     return [float(x.mean()), float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
 
 
+def episodes_written(folder: Path) -> int:
+    """How many episodes (conditioning included) a task's ``episodes.csv`` holds; 0 without one."""
+    path = folder / "episodes.csv"
+    if not path.exists():
+        return 0
+    with path.open() as f:
+        return max(sum(1 for _ in f) - 1, 0)  # less the header
+
+
 def task_result(folder: Path) -> dict[str, float]:
     """Conditioning and frozen-context success of one task's ``episodes.csv``."""
     import pandas as pd
@@ -70,7 +80,7 @@ def task_result(folder: Path) -> dict[str, float]:
 
 def run_tasks(args: argparse.Namespace) -> dict[str, Any]:
     from dcmrl_agent.adapt import adapt, adapt_config_from
-    from dcmrl_agent.common.checkpoint import load_config_json
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_config_json
     from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
     from dcmrl_agent.pretrained import resolve_run_dir
@@ -82,12 +92,9 @@ def run_tasks(args: argparse.Namespace) -> dict[str, Any]:
     per_task: dict[int, dict[str, float]] = {}
     for task in args.tasks:
         folder = out / f"task{task}"
-        if not (folder / "episodes.csv").exists():
-            if folder.exists():  # an interrupted task: its folder holds no finished run
-                import shutil
-
-                shutil.rmtree(folder)
-            adapt(config, args.run, args.env, task, folder, seed=args.seed, device=args.device, progress_bar=False)
+        if episodes_written(folder) < config.condition_episodes + config.episodes:  # not run, or interrupted: resume it
+            adapt(config, args.run, args.env, task, folder, seed=args.seed, device=args.device, progress_bar=False,
+                  resume=(folder / CHECKPOINT_NAME).exists())  # fmt: skip
         per_task[task] = task_result(folder)
     cond = [r["conditioning"] for r in per_task.values()]
     frozen = [r["frozen"] for r in per_task.values()]

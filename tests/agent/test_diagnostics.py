@@ -151,6 +151,9 @@ def test_the_frozen_context_tool_runs_the_meta_test_without_updates(tmp_path, un
     capsys.readouterr()
     assert frozen_main(argv) == 0 and (out / "task0" / "episodes.csv").stat().st_mtime_ns == stamp
     assert "| mean |" in capsys.readouterr().out
+    # more episodes than a finished task holds is not read as done: resuming it with other settings is refused
+    assert frozen_main([*argv[:-4], "--episodes", "3", "--out", str(out)]) == 2
+    assert "task0" in capsys.readouterr().err
     with pytest.raises(SystemExit) as bad:
         frozen_main([meta, "--env", "DCMRLMaze-train10-v0", "--tasks", "3-1", "--out", str(out)])
     assert bad.value.code == 2
