@@ -68,6 +68,26 @@ def test_study_table_reads_cpu_hours_levels_and_target_scores(tmp_path):
     assert "dcmrl-big (10 epochs so far)" in md and "projected" in md
     assert (dest / "scaling.png").exists() and (dest / "summary.csv").exists() and (dest / "meta_training.png").exists()
 
+    # a follow-up study reads the first one's rows into its table (marked with their folder), not into its csv
+    later = tmp_path / "later"
+    assert main([str(runs), "--out", str(later), "--reps", "200", "--with-csv", str(dest / "scaling.csv")]) == 0
+    md = (later / "scaling.md").read_text()
+    assert "| simpl-clip | q (report) | 20 |" in md and "| simpl-clip | q | 20 |" in md
+    assert "0.75 [" in md.split("q (report)")[1].split("\n")[0]  # its target score came along
+    assert len(list(csv.DictReader((later / "scaling.csv").open()))) == 2
+
+
+def test_with_csv_refuses_a_missing_or_foreign_file_in_one_line(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    stages = [_meta(runs, "simpl-clip-q", "simpl", ["--epochs", "20", "--critic-clips-skills"], "aaa", 20, 0.3, 36.0)]
+    (runs / PLAN).write_text(json.dumps({"stages": stages}))
+    assert main([str(runs), "--out", str(tmp_path / "r"), "--with-csv", str(tmp_path / "none.csv")]) == 2
+    assert "--with-csv" in capsys.readouterr().err
+    (tmp_path / "other.csv").write_text("a,b\n1,2\n")
+    assert main([str(runs), "--out", str(tmp_path / "r"), "--with-csv", str(tmp_path / "other.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "not a scaling.csv" in err and len(err.strip().splitlines()) == 1
+
 
 def test_the_paper_projection_counts_the_references_updates(tmp_path):
     bench = tmp_path / "bench.json"

@@ -17,6 +17,13 @@ method is a meta-learner, named ``FAMILY-SETTING``, one meta-training seed) and 
 - ``scaling.png``: target success at episode 30 and episode 100 against meta-training CPU-hours (log
   scale), one line per family, with the ``paper`` preset's projected cost marked.
 
+``--with-csv FILE`` adds the rows of an earlier study's ``scaling.csv`` to the table and the plot (their
+settings marked with the file's folder name), so a follow-up study whose runs are gone can still be
+read against the first one's points:
+
+    python -m benchmarks.diagnostics.scaling runs/benchmarks/maze-epochs --out docs/results/maze-epochs \\
+        --with-csv docs/results/maze-scaling/scaling.csv
+
 The ``paper`` preset's cost is projected, not run: the reference's number of updates (1000 epochs
 of ``int(256 * new high-level transitions / (30 * 1024))`` updates, with the new transitions per
 epoch measured in these runs) times the CPU seconds per ``paper`` update measured by
@@ -136,6 +143,29 @@ def study_rows(out: Path, window: int, seed: int = 0, reps: Optional[int] = None
     return found, [rows for _, rows in stages.values()]
 
 
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """The rows of a ``scaling.csv`` this module wrote, numbers as numbers, empty target cells left out."""
+    ints, text = {"epochs", "updates", "runs"}, {"family", "setting", "method", "settings"}
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        missing = [c for c in ("family", "setting", "cpu_hours") if c not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{path} is not a scaling.csv (no column {', '.join(missing)})")
+        rows = []
+        for raw in reader:
+            row: dict[str, Any] = {}
+            for k, v in raw.items():
+                if k in text:
+                    row[k] = v
+                elif v not in (None, ""):
+                    row[k] = int(float(v)) if k in ints else float(v)
+                elif k not in TARGET_METRICS and not k.endswith(("_low", "_high")):
+                    row[k] = float("nan")
+            row["setting"] = f"{row['setting']} ({path.parent.name})"
+            rows.append(row)
+    return rows
+
+
 def _num(v: Any, digits: int = 2) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "—"
@@ -233,7 +263,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--out", required=True, metavar="DIR", help="where the report goes (e.g. docs/results/maze-scaling)")
     parser.add_argument("--window", type=positive_int, default=10, help="episodes / epochs each score is averaged over (default 10)")
     parser.add_argument("--reps", type=positive_int, default=None, help="bootstrap resamples (default: rliable's)")
+    parser.add_argument("--with-csv", action="append", default=[], metavar="FILE",
+                        help="an earlier study's scaling.csv whose rows join the table and the plot (repeatable)")
     args = parser.parse_args(argv)
+    earlier: list[dict[str, Any]] = []
+    for path in map(Path, args.with_csv):
+        if not path.is_file():
+            print(f"benchmarks.diagnostics.scaling: error: --with-csv {path}: no such file", file=sys.stderr)
+            return 2
+        try:
+            earlier += read_rows(path)
+        except ValueError as err:
+            print(f"benchmarks.diagnostics.scaling: error: --with-csv {err}", file=sys.stderr)
+            return 2
     runs_dir, dest = Path(args.runs), Path(args.out)
     if not (runs_dir / "plan.json").is_file():
         print(f"benchmarks.diagnostics.scaling: error: {runs_dir} is not a runner's output folder (no plan.json)", file=sys.stderr)
@@ -254,13 +296,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             wanted[m["name"]] = int(args_[args_.index("--epochs") + 1]) if "--epochs" in args_ else None
     epochs_ran = {r["method"]: r["epochs"] for r in rows if wanted.get(r["method"]) and r["epochs"] < wanted[r["method"]]}
     paper = paper_projection(progress)
-    with (dest / "scaling.csv").open("w", newline="") as f:
+    with (dest / "scaling.csv").open("w", newline="") as f:  # this study's rows only: a later --with-csv reads them
         w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         w.writeheader()
         for r in rows:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-    (dest / "scaling.md").write_text(markdown(rows, paper, args.window, epochs_ran))
-    plot(rows, paper, dest / "scaling.png")
+    (dest / "scaling.md").write_text(markdown(rows + earlier, paper, args.window, epochs_ran))
+    plot(rows + earlier, paper, dest / "scaling.png")
     from benchmarks.report.provenance import build_manifest, write_manifest
 
     manifest = build_manifest(list(sys.argv[1:] if argv is None else argv), suite.get("name"), runs_dir,
