@@ -38,7 +38,7 @@ KINDS = ("results", "improvement")
 #: how the docs name the suites' variants (a registered method by its registry label: :func:`name`)
 VARIANT_NAMES = {
     "simpl-clip": "SiMPL + critic clip", "simpl-clip-goal": "SiMPL + clip + goal forcing", "sac-scratch": "SAC from scratch",
-    "dcmrl-e200": "DCMRL, 200 epochs", "simpl-clip-e200": "SiMPL + clip, 200 epochs",
+    "dcmrl-e200": "DCMRL, 200 epochs", "simpl-clip-e200": "SiMPL + clip, 200 epochs", "dcmrl-e300": "DCMRL, 300 epochs",
 }  # fmt: skip
 BLOCK = re.compile(r"(<!-- table:(?P<suite>[A-Za-z0-9_.-]+?)(?::(?P<kind>[a-z]+))? -->\n)(?P<body>.*?)(<!-- /table -->)", re.S)
 

@@ -6,8 +6,9 @@ description: >-
   100, DCMRL and SiMPL + clip, meta seed 0, adapted to the 10 target tasks (20 conditioning + 80
   fine-tuning episodes). The 200-epoch meta-trainings of the first report were made by continuing
   maze-evidence's seed-0 100-epoch runs exactly (dcmrl meta-train --resume --epochs 200; the
-  checkpoint holds every RNG state and buffer) and adopted as this suite's meta stages; a fresh
-  run of this suite trains them from scratch.
+  checkpoint holds every RNG state and buffer) and adopted as this suite's meta stages, the
+  300-epoch one by continuing the 200-epoch one the same way; a fresh run of this suite trains
+  them from scratch. (The quick preset has meta-trained 200 epochs since this study.)
 domain: maze
 preset: quick
 dataset: {preset: quick, seed: 0}  # unused: the skills are shipped
@@ -21,3 +22,4 @@ condition_episodes: 20
 methods:
   - {name: dcmrl-e200, method: dcmrl, args: [--epochs, "200"]}
   - {name: simpl-clip-e200, method: simpl, args: [--epochs, "200", --critic-clips-skills]}
+  - {name: dcmrl-e300, method: dcmrl, args: [--epochs, "300"]}

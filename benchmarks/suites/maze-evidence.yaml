@@ -1,13 +1,14 @@
 name: maze-evidence
 description: >-
-  The project's main maze result. Quick presets: since the maze-scaling study (issue #28) posterior
-  sets of 1024 of a 4000-transition encoder buffer and, for DCMRL, the public code's goal-transition
-  forcing, the cheapest setting measured whose inferred context steers (~0.7 CPU-h a meta-training).
-  SiMPL, SiMPL + clip and DCMRL meta-trained on the paper's 40-task family (3 meta-training seeds, 100
-  epochs each), each adapted to all 10 target tasks (20 conditioning + 80 fine-tuning episodes);
-  SPiRL, MTRL and PEARL on the 10 tasks x 3 seeds; SAC and PEARL-ft on 3 tasks x 1 seed (the papers
-  put SAC near zero). Every method on the shipped quick-preset skills (pretrained:maze-skills, made
-  by this suite's skills stage). Stages run seed by seed, so a partial run has whole groups.
+  The project's main maze result. Quick presets (issue #28's compute study chose them): posterior sets
+  of 1024 of a 4000-transition encoder buffer, 200 meta-training epochs (~1.3 CPU-h a meta-training;
+  maze-epochs: at 100 the context did not carry over to the targets, at 300 no further) and, for
+  DCMRL, the public code's goal-transition forcing. SiMPL, SiMPL + clip and DCMRL meta-trained on the
+  paper's 40-task family (3 meta-training seeds), each adapted to all 10 target tasks (20 conditioning
+  + 80 fine-tuning episodes); SPiRL, MTRL and PEARL on the 10 tasks x 3 seeds; SAC and PEARL-ft on 3
+  tasks x 1 seed (the papers put SAC near zero). Every method on the shipped quick-preset skills
+  (pretrained:maze-skills, made by this suite's skills stage). Stages run seed by seed, so a partial
+  run has whole groups.
 domain: maze
 preset: quick
 dataset: {preset: quick, seed: 0}  # unused: the skills are shipped
@@ -19,14 +20,14 @@ seeds: [0, 1, 2]
 episodes: 100
 condition_episodes: 20
 methods:
-  - {name: dcmrl, method: dcmrl, args: [--epochs, "100"]}
-  - {name: simpl, method: simpl, args: [--epochs, "100"]}
+  - dcmrl
+  - simpl
   # the control for DCMRL's one extra setting: SiMPL with the critic on the executed (clipped) skill
-  - {name: simpl-clip, method: simpl, args: [--epochs, "100", --critic-clips-skills], seeds: [0, 1, 2]}
+  - {name: simpl-clip, method: simpl, args: [--critic-clips-skills]}
   # the control for DCMRL's goal forcing (maze-scaling: the forcing, not DCMRL's additions, made the
   # context steer): SiMPL + clip with the same forcing (SiMPL's code has none; config.json then
   # records method "dcmrl", the suite name says what it is)
-  - {name: simpl-clip-goal, method: simpl, args: [--epochs, "100", --critic-clips-skills, --set, goal_forcing=true]}
+  - {name: simpl-clip-goal, method: simpl, args: [--critic-clips-skills, --set, goal_forcing=true]}
   - spirl
   - {name: sac, method: sac, tasks: [0, 1, 2], seeds: [0]}
   # the paper's other baselines: MTRL and PEARL on the 10 tasks x 3 seeds, as the meta-learners;
