@@ -72,8 +72,8 @@ def test_study_table_reads_cpu_hours_levels_and_target_scores(tmp_path):
     later = tmp_path / "later"
     assert main([str(runs), "--out", str(later), "--reps", "200", "--with-csv", str(dest / "scaling.csv")]) == 0
     md = (later / "scaling.md").read_text()
-    assert "| simpl-clip | q (report) | 20 |" in md and "| simpl-clip | q | 20 |" in md
-    assert "0.75 [" in md.split("q (report)")[1].split("\n")[0]  # its target score came along
+    assert "| simpl-clip (report) | q | 20 |" in md and "| simpl-clip | q | 20 |" in md
+    assert "0.75 [" in md.split("simpl-clip (report) | q")[1].split("\n")[0]  # its target score came along
     assert len(list(csv.DictReader((later / "scaling.csv").open()))) == 2
 
 

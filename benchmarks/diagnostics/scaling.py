@@ -18,7 +18,7 @@ method is a meta-learner, named ``FAMILY-SETTING``, one meta-training seed) and 
   scale), one line per family, with the ``paper`` preset's projected cost marked.
 
 ``--with-csv FILE`` adds the rows of an earlier study's ``scaling.csv`` to the table and the plot (their
-settings marked with the file's folder name), so a follow-up study whose runs are gone can still be
+method marked with the file's folder name, a line of its own), so a follow-up study whose runs are gone can still be
 read against the first one's points:
 
     python -m benchmarks.diagnostics.scaling runs/benchmarks/maze-epochs --out docs/results/maze-epochs \\
@@ -161,7 +161,7 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
                     row[k] = int(float(v)) if k in ints else float(v)
                 elif k not in TARGET_METRICS and not k.endswith(("_low", "_high")):
                     row[k] = float("nan")
-            row["setting"] = f"{row['setting']} ({path.parent.name})"
+            row["family"] = f"{row['family']} ({path.parent.name})"  # its own line in the plot
             rows.append(row)
     return rows
 
@@ -250,7 +250,7 @@ def plot(rows: list[dict[str, Any]], paper: Optional[dict[str, float]], path: Pa
     ax.set_ylabel("target-task success (10 tasks)")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
