@@ -80,6 +80,7 @@ nav:
       - Meta update roofline: notes/2026-12-15-meta-update-roofline.md
       - Evidence on two cores: notes/2026-12-22-evidence-on-two-cores.md
       - The context does not transfer: notes/2026-12-22-frozen-context.md
+      - The quick preset's epochs: notes/2026-12-22-quick-preset-epochs.md
   - Architecture: architecture.md
   - Contributing: contributing.md
   - API reference: api.md
