@@ -1,8 +1,8 @@
 name: maze-evidence
 description: >-
   The project's main maze result. Quick presets (issue #28's compute study chose them): posterior sets
-  of 1024 of a 4000-transition encoder buffer, 200 meta-training epochs (~1.3 CPU-h a meta-training;
-  maze-epochs: at 100 the context did not carry over to the targets, at 300 no further than at 200) and, for
+  of 1024 of a 4000-transition encoder buffer, 300 meta-training epochs (~2 CPU-h a meta-training;
+  maze-epochs: the cheapest of 100 / 200 / 300 to meet issue #28's aims for DCMRL) and, for
   DCMRL, the public code's goal-transition forcing. SiMPL, SiMPL + clip and DCMRL meta-trained on the
   paper's 40-task family (3 meta-training seeds), each adapted to all 10 target tasks (20 conditioning
   + 80 fine-tuning episodes); SPiRL, MTRL and PEARL on the 10 tasks x 3 seeds; SAC and PEARL-ft on 3

@@ -1,8 +1,8 @@
 name: maze-pretrained
 description: >-
   The README's main job - the pretrained DCMRL and SiMPL meta-learners shipped with the package
-  (pretrained:maze-dcmrl: today's quick preset, meta-trained on the 40-task family for 200 epochs,
-  meta seed 0 of maze-evidence; pretrained:maze-simpl: SiMPL on the quick preset before the
+  (pretrained:maze-dcmrl: today's quick preset, meta-trained on the 40-task family for 300 epochs,
+  meta seed 0 of maze-epochs; pretrained:maze-simpl: SiMPL on the quick preset before the
   maze-scaling study, 100 epochs) adapted to two target tasks (20 conditioning + 20 fine-tuning episodes) beside SPiRL on the
   pretrained skills and SAC from scratch (10 episodes: its 2000-step episodes are the slow part).
   No training stage: a few minutes on 2 cores. One seed - a demonstration, not evidence (see

@@ -1,5 +1,5 @@
 name: maze-quick
-description: CPU-sized maze comparison (quick presets) on 3 target tasks, 2 adaptation seeds of one meta-training (seed 0). Each skill-based meta-training costs about 1.3 CPU-hours (200 epochs, docs/fidelity.md); with --workers 2 the whole suite takes a few hours.
+description: CPU-sized maze comparison (quick presets) on 3 target tasks, 2 adaptation seeds of one meta-training (seed 0). Each skill-based meta-training costs about 2 CPU-hours (300 epochs, docs/fidelity.md); with --workers 2 the whole suite takes a few hours.
 domain: maze
 preset: quick
 dataset: {preset: quick, seed: 0}

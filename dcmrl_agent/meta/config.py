@@ -250,12 +250,12 @@ def _meta_paper(domain: str) -> MetaConfig:
 def _meta_quick(domain: str) -> MetaConfig:
     """The CPU preset: chosen from the maze-scaling study (docs/results/maze-scaling/, issue #28).
 
-    Maze: one meta-training on the paper's 40-task family costs about 1.3 CPU-hours (200 epochs of
+    Maze: one meta-training on the paper's 40-task family costs about 2 CPU-hours (300 epochs of
     100 updates of 8 posterior-mode tasks x 256 transitions, posterior sets of 1024; about 23 CPU-s an
     epoch with one torch thread), inside the study's 3 CPU-hour cap. Of the settings measured it is the
-    cheapest whose inferred context steers the policy on the training tasks (DCMRL's goal forcing on)
-    and carries over to the target goals (100 epochs: it did not; 300 epochs: no further than 200;
-    docs/fidelity.md, "The quick preset and why"). The kitchen's physics
+    cheapest that meets the study's aims for DCMRL (DCMRL's goal forcing on; 2 meta seeds): the context
+    steers on the training tasks, and on the targets episodes 21-30 and 91-100 reach 0.47 and 0.94
+    (200 epochs: 0.32 and 0.81; docs/fidelity.md, "The quick preset and why"). The kitchen's physics
     is ~150x slower per step (one epoch over all 23 orderings took ~80 s on a busy machine), so its
     quick preset meta-trains on 10 orderings for 50 epochs, with the sizes of earlier versions.
     """
@@ -285,7 +285,7 @@ def _meta_quick(domain: str) -> MetaConfig:
         # maze: the paper's triplet weight 1e-4, not the code's 0.1, which diverged at quick sizes
         # (docs/fidelity.md, row "triplet loss weight")
         contrastive_weight=1e-4 if domain == "maze" else 0.1,
-        epochs=200 if domain == "maze" else 50,  # maze: maze-epochs (100: no transfer to the targets; 300: none more)
+        epochs=300 if domain == "maze" else 50,  # maze: maze-epochs (the cheapest of 100 / 200 / 300 to meet the aims)
         tasks=0 if domain == "maze" else 10,  # kitchen: the first 10 of the 23 training orderings
         updates_per_epoch=100,
         checkpoint_every=5,
