@@ -63,6 +63,7 @@ nav:
       - maze-evidence: results/maze-evidence/README.md
       - maze-evidence-v1: results/maze-evidence-v1/README.md
       - kitchen-evidence: results/kitchen-evidence/README.md
+      - kitchen-evidence-v1: results/kitchen-evidence-v1/README.md
       - kitchen-quick: results/kitchen-quick/README.md
       - kitchen-skills: results/kitchen-skills/README.md
       - pearl-sanity: results/pearl-sanity/README.md
