@@ -8,7 +8,7 @@ description: >-
   maze-evidence's seed-0 100-epoch runs exactly (dcmrl meta-train --resume --epochs 200; the
   checkpoint holds every RNG state and buffer) and adopted as this suite's meta stages, the
   300-epoch one by continuing the 200-epoch one the same way; a fresh run of this suite trains
-  them from scratch. (The quick preset has meta-trained 200 epochs since this study.)
+  them from scratch. (The quick preset has meta-trained 300 epochs since this study.)
 domain: maze
 preset: quick
 dataset: {preset: quick, seed: 0}  # unused: the skills are shipped
