@@ -21,8 +21,10 @@ under the planned stage's folder, with the planned ``stage.json``, once it has c
   ``--print-config``).
 
 Sources are copied, never moved or changed; a stage already done in ``--out`` is left alone;
-nothing is written without ``--apply``. Each adopted stage's ``DONE.json`` says where it came from.
-Then ``python -m benchmarks.run SUITE --out OUT`` runs what is still to do.
+nothing is written without ``--apply``, which takes the runner's lock on ``--out`` (refused while a
+runner writes it). Each adopted stage's ``DONE.json`` says where it came from. The exit status is 1
+when a named run was refused (the others are still adopted), 2 on bad input. Then
+``python -m benchmarks.run SUITE --out OUT`` runs what is still to do.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import contextlib
 import csv
 import io
 import json
+import os
 import shutil
 import sys
 from collections.abc import Sequence
@@ -39,8 +42,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
+from benchmarks.run import RUNNER_LOCK
 from benchmarks.stages import DONE, RUN, STAGE, Stage, plan, stage_command, write_json_atomic
 from benchmarks.suite import SuiteError, load_suite
+from dcmrl_agent.common.locks import FolderLockedError, lock_folder
 from dcmrl_envs.argtypes import OneLineParser
 
 META_LEARNERS = ("dcmrl", "simpl")  # their trials run what their meta input says (stages.stage_command)
@@ -200,10 +205,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     for reason in refused:
         print(f"refused: {reason}")
-    for a in adoptions:
-        print(f"{'adopt' if args.apply else 'would adopt'} {a.source} -> {args.out / a.stage.dir}")
-        if args.apply:
-            apply(a, args.out)
+    lock = None
+    if args.apply and adoptions:  # a runner replaces unfinished stage folders too: never both at once
+        try:
+            lock = lock_folder(args.out.parent, f".{args.out.name}{RUNNER_LOCK}")
+        except FolderLockedError:
+            print(f"benchmarks.adopt: error: --out {args.out}: a runner is writing it; stop it first", file=sys.stderr)
+            return 2
+    try:
+        for a in adoptions:
+            print(f"{'adopt' if args.apply else 'would adopt'} {a.source} -> {args.out / a.stage.dir}")
+            if args.apply:
+                apply(a, args.out)
+    finally:
+        if lock is not None:
+            os.close(lock)
     print(f"{len(adoptions)} stage(s){'' if args.apply else ' (nothing written: --apply copies them)'}")
     return 1 if refused else 0
 

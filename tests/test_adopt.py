@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -92,6 +93,23 @@ def test_adopts_another_suites_stages_and_a_continued_run_and_copies_only(tmp_pa
     assert "adopted" in json.loads((out / meta1.dir / DONE).read_text())
     assert (out / meta1.dir / RUN / "progress.csv").is_file()
     assert sorted(p.name for p in src.rglob("*")) == before  # the sources are untouched
+
+
+def test_apply_is_refused_while_a_runner_writes_the_folder(tmp_path, capsys):
+    from benchmarks.run import RUNNER_LOCK
+    from dcmrl_agent.common.locks import lock_folder
+
+    here = _suite(tmp_path, "here", "dcmrl")
+    out = tmp_path / "out"
+    meta1 = next(s for s in plan(load_suite(here)) if s.kind == "meta" and s.config["seed"] == 1)
+    run1 = _meta_run(tmp_path / "continued", meta1, epochs=2)
+    held = lock_folder(tmp_path, f".out{RUNNER_LOCK}")  # what benchmarks.run takes for --out OUT
+    try:
+        assert main([here, "--out", str(out), "--run", f"dcmrl:1={run1}", "--apply"]) == 2
+    finally:
+        os.close(held)
+    assert "a runner is writing it" in capsys.readouterr().err and not (out / meta1.dir).exists()
+    assert main([here, "--out", str(out), "--run", f"dcmrl:1={run1}", "--apply"]) == 0  # once it has stopped
 
 
 def test_refuses_a_run_that_is_not_the_planned_one_and_a_trial_of_another_meta(tmp_path, capsys):
