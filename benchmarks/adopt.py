@@ -45,10 +45,9 @@ from typing import Any, Optional
 from benchmarks.run import RUNNER_LOCK
 from benchmarks.stages import DONE, RUN, STAGE, Stage, plan, stage_command, write_json_atomic
 from benchmarks.suite import SuiteError, load_suite
+from dcmrl_agent import methods as registry
 from dcmrl_agent.common.locks import FolderLockedError, lock_folder
 from dcmrl_envs.argtypes import OneLineParser
-
-META_LEARNERS = ("dcmrl", "simpl")  # their trials run what their meta input says (stages.stage_command)
 
 
 @dataclass(frozen=True)
@@ -64,7 +63,8 @@ def effective(config: dict[str, Any]) -> dict[str, Any]:
     """A stage configuration as the stage runs it, without its inputs (see the module docstring)."""
     c = json.loads(json.dumps(config))
     c.pop("inputs", None)
-    if c.get("kind") == "trial" and c.get("method") in META_LEARNERS:
+    if c.get("kind") == "trial" and registry.get(c["method"]).family == "skill-meta":
+        # its trial runs what its meta input says; its args went to the meta-training (stages.stage_command)
         c.pop("name", None)
         c.pop("args", None)
         return c
