@@ -60,15 +60,6 @@ def mean_interval(values: Sequence[float], seed: int = 0) -> list[float]:
     return [float(x.mean()), float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
 
 
-def episodes_written(folder: Path) -> int:
-    """How many episodes (conditioning included) a task's ``episodes.csv`` holds; 0 without one."""
-    path = folder / "episodes.csv"
-    if not path.exists():
-        return 0
-    with path.open() as f:
-        return max(sum(1 for _ in f) - 1, 0)  # less the header
-
-
 def task_result(folder: Path) -> dict[str, float]:
     """Conditioning and frozen-context success of one task's ``episodes.csv``."""
     import pandas as pd
@@ -80,7 +71,7 @@ def task_result(folder: Path) -> dict[str, float]:
 
 def run_tasks(args: argparse.Namespace) -> dict[str, Any]:
     from dcmrl_agent.adapt import adapt, adapt_config_from
-    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_config_json
+    from dcmrl_agent.common.checkpoint import CHECKPOINT_NAME, load_config_json, logged_rows
     from dcmrl_agent.common.config import apply_overrides
     from dcmrl_agent.common.envs import domain_of_env
     from dcmrl_agent.pretrained import resolve_run_dir
@@ -92,7 +83,7 @@ def run_tasks(args: argparse.Namespace) -> dict[str, Any]:
     per_task: dict[int, dict[str, float]] = {}
     for task in args.tasks:
         folder = out / f"task{task}"
-        if episodes_written(folder) < config.condition_episodes + config.episodes:  # not run, or interrupted: resume it
+        if logged_rows(folder / "episodes.csv") < config.condition_episodes + config.episodes:  # not run, or interrupted: resume it
             adapt(config, args.run, args.env, task, folder, seed=args.seed, device=args.device, progress_bar=False,
                   resume=(folder / CHECKPOINT_NAME).exists())  # fmt: skip
         per_task[task] = task_result(folder)

@@ -175,21 +175,26 @@ def refuse_existing_run(directory: str | os.PathLike[str], resume: bool) -> bool
 LOG_NAMES = ("progress.csv", "episodes.csv")
 
 
+def logged_rows(path: str | os.PathLike[str]) -> int:
+    """How many rows a run's per-row log (``progress.csv``, ``episodes.csv``) holds, less its header; 0 without the file."""
+    if not os.path.isfile(path):
+        return 0
+    with open(path, encoding="utf-8", errors="replace") as f:
+        return max(0, sum(1 for line in f if line.strip()) - 1)
+
+
 def _refuse_nothing_to_resume(directory: str) -> None:
     if not os.path.isfile(os.path.join(directory, CONFIG_NAME)):
         raise FileNotFoundError(
             f"--resume: {directory!r} holds no run to resume (no {CONFIG_NAME}); check --out, or drop --resume to start a new run"
         )
     for name in LOG_NAMES:
-        path = os.path.join(directory, name)
-        if os.path.isfile(path):
-            with open(path, encoding="utf-8", errors="replace") as f:
-                rows = max(0, sum(1 for line in f if line.strip()) - 1)
-            if rows:
-                raise CheckpointError(
-                    f"--resume: {directory!r} has {rows} row(s) in {name} but no {CHECKPOINT_NAME}: the checkpoint is lost and "
-                    "nothing can continue from it; move the folder away, or drop --resume to start the run over"
-                )
+        rows = logged_rows(os.path.join(directory, name))
+        if rows:
+            raise CheckpointError(
+                f"--resume: {directory!r} has {rows} row(s) in {name} but no {CHECKPOINT_NAME}: the checkpoint is lost and "
+                "nothing can continue from it; move the folder away, or drop --resume to start the run over"
+            )
     raise CheckpointError(
         f"--resume: {directory!r} never reached its first checkpoint, there is nothing to resume; drop --resume to start it over"
     )
