@@ -290,3 +290,51 @@ def test_seeds_run_in_two_sessions_report_together_and_a_run_twice_is_refused(tm
     assert report_main([str(first), "--reps", "100", "--with-tidy", str(first / "results_tidy.csv")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "run base/DCMRLMaze-target-v0/task0-seed0 is in both" in err[0]
+
+
+def _fake_meta_progress(out: Path, seed: int, key: str, posterior: float) -> None:
+    """A meta stage that logged 10 epochs at ``posterior`` success (prior mode 0.25)."""
+    _fake_meta(out, "dcmrl", seed, key)
+    progress = out / "meta" / f"dcmrl-seed{seed}-{key}" / RUN
+    progress.mkdir()
+    with (progress / "progress.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["epoch", "train_success", "posterior_success", "prior_success", "diag/probe_accuracy"])
+        for epoch in range(1, 11):
+            w.writerow([epoch, posterior, posterior, 0.25, 0.5])
+
+
+def test_meta_training_levels_travel_with_the_tidy_file_into_a_later_sessions_report(tmp_path, capsys):
+    """A session's run folders may be gone when the next one reports: the report's meta_progress.csv keeps
+    each meta-training's curves, so the merged report still has every seed's end level."""
+    first, second = tmp_path / "session1", tmp_path / "session2"
+    for out, seed, key, posterior in ((first, 0, "k0", 0.75), (second, 1, "k1", 0.25)):
+        _fake_meta_progress(out, seed, key, posterior)
+        for task in range(2):
+            _fake_trial(out, "dcmrl", task, seed, [0] * 20 + [1] * 30, conditioning=20, meta_key=key)
+    report = tmp_path / "report1"
+    assert report_main([str(first), "--out", str(report), "--reps", "100"]) == 0
+    assert {r["meta_key"] for r in csv.DictReader((report / "meta_progress.csv").open())} == {"k0"}
+    # the run folder of session 1 is gone; session 2 reports its own seed with session 1's committed report
+    import shutil
+
+    shutil.rmtree(first)
+    assert report_main([str(second), "--reps", "100", "--with-tidy", str(report / "results_tidy.csv")]) == 0
+    post = _summary(second / "summary.csv")["dcmrl", "train_posterior", ""]
+    assert post["runs"] == "2" and float(post["mean"]) == pytest.approx(0.5)
+    table = (second / "results.md").read_text().split("Per meta-training seed")[1]
+    assert "| dcmrl | 0 | 2 |" in table and "| 10 | 0.75 / 0.75 / 0.25 |" in table  # seed 0's level, from the CSV
+    assert {r["meta_key"] for r in csv.DictReader((second / "meta_progress.csv").open())} == {"k0", "k1"}
+    assert (second / "meta_training.png").exists()
+    # --from-tidy alone keeps them too
+    rebuilt = tmp_path / "rebuilt"
+    assert report_main(["--from-tidy", str(second / "results_tidy.csv"), "--out", str(rebuilt), "--reps", "100"]) == 0
+    assert _summary(rebuilt / "summary.csv")["dcmrl", "train_posterior", ""]["runs"] == "2"
+    # one meta-training in two sources (its trials renamed away, so only the meta stage collides) is refused
+    clash = tmp_path / "clash"
+    _fake_meta_progress(clash, 0, "other", 0.5)
+    _fake_trial(clash, "sac", 0, 0, [0] * 20)
+    capsys.readouterr()
+    assert report_main([str(clash), "--reps", "100", "--with-tidy", str(report / "results_tidy.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the meta-training dcmrl, seed 0 is in both" in err[0]

@@ -23,8 +23,8 @@ from dcmrl_envs.lazy import lazy_names
 #: ``python -m benchmarks.report.tables`` runs its module only once)
 _WHERE, __getattr__ = lazy_names(__name__, {
     "benchmarks.report.cli": ("main", "meta_level_rows", "write_report"),
-    "benchmarks.report.files": ("load_runs", "load_tidy", "meta_progress", "meta_training_levels", "planned_stages",
-                                "stale_stages", "write_summary", "write_tidy"),
+    "benchmarks.report.files": ("load_meta_progress", "load_runs", "load_tidy", "meta_progress", "meta_training_levels",
+                                "planned_stages", "stale_stages", "write_meta_progress", "write_summary", "write_tidy"),
     "dcmrl_agent.scoring": ("checkpoints", "improvements", "method_pairs", "per_meta_seed", "summarise", "verdict"),
 })  # fmt: skip
 __all__ = sorted(_WHERE)

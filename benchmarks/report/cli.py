@@ -8,8 +8,10 @@
 Reads every finished trial under ``OUT`` (``trial/**/stage.json`` with ``run/episodes.csv``) of the
 runner's latest plan (``plan.json``; folders of an earlier plan are named and ignored; an output
 folder without ``plan.json`` is read whole), or, with ``--from-tidy``, the runs of a report's own
-``results_tidy.csv`` (the trajectories and meta-training plots need the run folders and are then
-not drawn; ``--suite`` fills a ``meta_seed`` column that an older tidy file lacks).
+``results_tidy.csv`` (the trajectories plot needs the run folders and is then not drawn; ``--suite``
+fills a ``meta_seed`` column that an older tidy file lacks). A tidy file's meta-training curves come
+with it from the ``meta_progress.csv`` beside it, where its report wrote one: run folders need not
+outlive the session that made them, the committed report carries what later reports need.
 
 **Scoring.** Episodes are numbered from 1, the meta-learners' conditioning episodes included. A
 run's score at episode K is its mean score (maze: success; kitchen: subtasks completed in order)
@@ -32,7 +34,7 @@ Writes into ``OUT`` (or ``--out``):
   ``conditioning``, ``ep30``, ``ep50``, ... (the checkpoints the budget reaches), ``final``,
   ``median_final``, ``iqm_final`` (``mean`` holds the point estimate of each), and
   ``prob_improvement_final`` / ``_ep30`` / ``_ep50`` (P(method > versus)); for meta-learners
-  read from the run folder, ``train_posterior`` / ``train_prior`` / ``train``: the meta-training's
+  whose meta stages it has (the run folder's, or a tidy file's ``meta_progress.csv``), ``train_posterior`` / ``train_prior`` / ``train``: the meta-training's
   end level (training-task score over its last epochs, posterior-mode / prior-mode / all episodes;
   ``env`` = the meta-training env), the mean over meta-training seeds (``runs``) with a bootstrap
   interval over them;
@@ -46,7 +48,9 @@ Writes into ``OUT`` (or ``--out``):
 - ``trajectories.png`` (maze, when trials saved ``run/trajectories.npz``): adaptation trajectories at
   episodes 20, 40 and 100, like the paper's qualitative figure;
 - ``meta_training.png``: training-task success (kitchen: subtasks completed in order) over the
-  meta-training epochs of each meta stage;
+  meta-training epochs of each meta stage, with the context diagnostics;
+- ``meta_progress.csv``: every meta stage's ``progress.csv`` in one file (``meta_key, method,
+  base_method, meta_seed, env, tasks``, then the progress columns), read back with ``--with-tidy``;
 - ``MANIFEST.json``: the report's provenance (commit, date, commands, suite file hash, presets,
   machine, GPU use, stage and CPU seconds; :mod:`benchmarks.report.provenance`).
 
@@ -62,12 +66,18 @@ from pathlib import Path
 from typing import Any, Optional
 
 from benchmarks.report.files import (
+    META_PROGRESS,
+    MetaStage,
+    link_meta_keys,
+    load_meta_progress,
     load_runs,
     load_tidy,
+    merge_meta_stages,
     meta_progress,
     meta_training_levels,
     planned_stages,
     stale_stages,
+    write_meta_progress,
     write_summary,
     write_tidy,
 )
@@ -78,30 +88,39 @@ from dcmrl_envs.argtypes import OneLineParser, positive_int
 from dcmrl_envs.argtypes import seed as seed_arg
 
 
-def meta_level_rows(runs: list[dict[str, Any]], out: Path, window: int, seed: int = 0, reps: Optional[int] = None) -> list[dict[str, Any]]:
-    """The summary's ``train_posterior`` / ``train_prior`` / ``train`` rows of the run folder ``out``'s meta stages
+def meta_level_rows(runs: list[dict[str, Any]], stages: Sequence[MetaStage], window: int, seed: int = 0,
+                    reps: Optional[int] = None) -> list[dict[str, Any]]:
+    """The summary's ``train_posterior`` / ``train_prior`` / ``train`` rows of the meta stages ``stages``
     (:func:`dcmrl_agent.scoring.meta_level_rows`; the ``env`` column holds the meta-training env)."""
-    envs = {key: str(config.get("env", "")) for key, config, _ in meta_progress(out)}
-    return scoring.meta_level_rows(runs, meta_training_levels(out, window), envs, seed, reps)
+    envs = {key: str(config.get("env", "")) for key, config, _ in stages}
+    return scoring.meta_level_rows(runs, meta_training_levels(stages, window), envs, seed, reps)
 
 
 def write_report(runs: list[dict[str, Any]], out: Path, window: int = 10, seed: int = 0, reps: Optional[int] = None,
-                 run_dir: Optional[Path] = None) -> tuple[str, list[Path]]:
-    """Every file of the report into ``out``; ``run_dir`` (the runner's folder) adds the plots that need it."""
+                 run_dir: Optional[Path] = None, meta: Optional[Sequence[MetaStage]] = None) -> tuple[str, list[Path]]:
+    """Every file of the report into ``out``; ``run_dir`` (the runner's folder) adds the plots that need it.
+
+    ``meta`` are the meta stages whose levels and curves the report shows (default: those of ``run_dir``);
+    they are also written to ``meta_progress.csv``, which ``--with-tidy`` reads back."""
     domain = runs[0]["domain"]
     out.mkdir(parents=True, exist_ok=True)
+    stages = list(meta if meta is not None else (meta_progress(run_dir) if run_dir is not None else ()))
+    link_meta_keys(runs, stages)
     write_tidy(runs, out / "results_tidy.csv")
     rows = scoring.summarise(runs, window, seed, reps)
     pois = scoring.improvements(runs, window, seed, reps)
-    write_summary(rows, pois, out / "summary.csv", meta_level_rows(runs, run_dir, window, seed, reps) if run_dir else ())
+    write_summary(rows, pois, out / "summary.csv", meta_level_rows(runs, stages, window, seed, reps))
     table = markdown_report(rows, pois, domain, window, scoring.checkpoints(runs))
-    table += per_seed_markdown(scoring.per_meta_seed(runs, window, seed, reps), meta_training_levels(run_dir, window) if run_dir else {}, window)
+    table += per_seed_markdown(scoring.per_meta_seed(runs, window, seed, reps), meta_training_levels(stages, window), window)
     (out / "results.md").write_text(table)
     written = [out / "results_tidy.csv", out / "summary.csv", out / "results.md", *plot_curves(runs, domain, window, out, seed, reps),
                plot_profiles(runs, domain, window, out, seed, reps)]
     extras = [plot_improvement(pois, out)]
     if run_dir is not None:
-        extras += [plot_trajectories(runs, out), plot_meta_training(run_dir, window, out)]
+        extras.append(plot_trajectories(runs, out))
+    if stages:
+        write_meta_progress(stages, out / META_PROGRESS)
+        extras += [out / META_PROGRESS, plot_meta_training(stages, window, out)]
     written += [p for p in extras if p]
     return table, written
 
@@ -176,6 +195,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             dest = Path(args.dest) if args.dest else run_dir
         own = [(str(run_dir), runs)] if run_dir is not None else []
         runs = merge_runs(own + [(str(t), load_tidy(t, suite)) for t in tidies])
+        # the meta-training curves of each tidy file's report (its meta_progress.csv, where it wrote one)
+        own_meta = [(str(run_dir), meta_progress(run_dir))] if run_dir is not None else []
+        meta = merge_meta_stages(own_meta + [(str(t.parent / META_PROGRESS), load_meta_progress(t.parent / META_PROGRESS))
+                                             for t in tidies if (t.parent / META_PROGRESS).is_file()])
     except ValueError as err:
         print(f"benchmarks.report: error: {err}", file=sys.stderr)
         return 2
@@ -189,7 +212,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if len({r["domain"] for r in runs}) > 1:
         print("benchmarks.report: error: the runs mix maze and kitchen envs", file=sys.stderr)
         return 2
-    table, written = write_report(runs, dest, args.window, args.seed, args.reps, run_dir)
+    table, written = write_report(runs, dest, args.window, args.seed, args.reps, run_dir, meta)
     from benchmarks.report.provenance import build_manifest, write_manifest
 
     manifest = build_manifest(list(sys.argv[1:] if argv is None else argv), args.suite, run_dir,

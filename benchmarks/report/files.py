@@ -205,7 +205,15 @@ def write_summary(rows: list[dict[str, Any]], pois: list[dict[str, Any]], path: 
 
 
 
-def meta_progress(out: Path) -> list[tuple[str, dict[str, Any], list[dict[str, str]]]]:
+#: one meta stage as the report reads it: ``(stage key, stage config, progress.csv rows)``
+MetaStage = tuple[str, dict[str, Any], list[dict[str, str]]]
+
+#: the columns ``meta_progress.csv`` puts before each stage's progress.csv columns
+META_COLUMNS = ["meta_key", "method", "base_method", "meta_seed", "env", "tasks"]
+META_PROGRESS = "meta_progress.csv"
+
+
+def meta_progress(out: Path) -> list[MetaStage]:
     """``(stage key, stage config, progress.csv rows)`` of every meta stage of the run folder's plan that logged any
     (the config's ``_label``: the folder's ``NAME-seedS``; ``_tasks``: the run's number of meta-training tasks,
     where its ``config.json`` says)."""
@@ -226,11 +234,83 @@ def meta_progress(out: Path) -> list[tuple[str, dict[str, Any], list[dict[str, s
     return found
 
 
-def meta_training_levels(out: Path, window: int) -> dict[str, dict[str, float]]:
-    """Stage key of each meta stage of the run folder -> its epochs run and the mean of the last
+def _stage_name(config: dict[str, Any]) -> str:
+    """A meta stage's method name in the suite (``simpl-clip``): its label less ``-seedS``, else its method."""
+    label = str(config.get("_label") or "")
+    return label.rsplit("-seed", 1)[0] if "-seed" in label else str(config.get("name") or config["method"])
+
+
+def write_meta_progress(stages: Sequence[MetaStage], path: Path) -> None:
+    """Every meta stage's progress.csv in one file (``meta_progress.csv``): :data:`META_COLUMNS`, then the union
+    of the stages' progress columns in first-seen order (empty where a stage did not log one).
+
+    The report writes it beside ``results_tidy.csv`` so that a later report that adds another session's
+    seeds (``--with-tidy``) keeps those seeds' meta-training levels and curves: run folders do not
+    outlive a session on every machine, the committed report does."""
+    columns: list[str] = []
+    for _, _, rows in stages:
+        columns += [c for c in rows[0] if c not in columns]
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(META_COLUMNS + columns)
+        for key, config, rows in stages:
+            head = [key, _stage_name(config), config["method"], config.get("seed", ""), config.get("env", ""), config.get("_tasks") or ""]
+            for r in rows:
+                w.writerow(head + [r.get(c, "") for c in columns])
+
+
+def load_meta_progress(path: Path) -> list[MetaStage]:
+    """The meta stages of a ``meta_progress.csv`` (:func:`write_meta_progress`), as :func:`meta_progress` gives them."""
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if rows:
+        missing = set(META_COLUMNS) - set(rows[0])
+        if missing:
+            raise ValueError(f"{path}: missing column(s) {sorted(missing)}")
+    grouped: dict[str, list[dict[str, str]]] = {}
+    for r in rows:
+        grouped.setdefault(r["meta_key"], []).append(r)
+    found = []
+    for key, group in grouped.items():
+        first = group[0]
+        config: dict[str, Any] = {"kind": "meta", "method": first["base_method"], "env": first["env"],
+                                  "_label": f"{first['method']}-seed{first['meta_seed']}",
+                                  "_tasks": int(first["tasks"]) if first["tasks"] else None}  # fmt: skip
+        if first["meta_seed"] != "":
+            config["seed"] = int(first["meta_seed"])
+        found.append((key, config, [{c: v for c, v in r.items() if c not in META_COLUMNS} for r in group]))
+    return found
+
+
+def merge_meta_stages(sources: Sequence[tuple[str, Sequence[MetaStage]]]) -> list[MetaStage]:
+    """The meta stages of every ``(name, stages)`` source together; one meta-training (method and seed) in
+    two sources is a :class:`ValueError` naming both (its levels would count twice)."""
+    seen: dict[tuple[str, Any], str] = {}
+    merged: list[MetaStage] = []
+    for name, stages in sources:
+        for stage in stages:
+            who = (_stage_name(stage[1]), stage[1].get("seed"))
+            if who in seen:
+                raise ValueError(f"the meta-training {who[0]}, seed {who[1]} is in both {seen[who]} and {name}")
+            seen[who] = name
+            merged.append(stage)
+    return merged
+
+
+def link_meta_keys(runs: list[dict[str, Any]], stages: Sequence[MetaStage]) -> None:
+    """Give each run read from a tidy file (no ``meta_key``) the key of the meta stage it adapted: the one of
+    the same method name and meta seed, where ``stages`` has it."""
+    keys = {(_stage_name(config), config.get("seed")): key for key, config, _ in stages}
+    for run in runs:
+        if run.get("meta_key") is None and run.get("meta_seed") is not None:
+            run["meta_key"] = keys.get((run["method"], run["meta_seed"]))
+
+
+def meta_training_levels(stages: Sequence[MetaStage], window: int) -> dict[str, dict[str, float]]:
+    """Stage key of each meta stage (:func:`meta_progress`) -> its epochs run and the mean of the last
     ``window`` epochs' training-task score (``train``), and in posterior / prior mode where logged."""
     levels = {}
-    for key, config, rows in meta_progress(out):
+    for key, config, rows in stages:
         kitchen = "kitchen" in str(config.get("env", "")).lower()
         level = {"epochs": float(len(rows))}
         for mode in ("train", "posterior", "prior"):

@@ -8,7 +8,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from benchmarks.report.files import meta_progress
+from benchmarks.report.files import MetaStage
 from benchmarks.stages import RUN
 from dcmrl_agent import methods as registry
 from dcmrl_agent import stats
@@ -210,17 +210,18 @@ META_PANELS = (
 )
 
 
-def plot_meta_training(out: Path, window: int, dest: Optional[Path] = None) -> Optional[Path]:
-    """Meta-training curves of every meta stage of the run folder ``out``, one line per stage, one
+def plot_meta_training(stages: Sequence[MetaStage], window: int, dest: Path) -> Optional[Path]:
+    """Meta-training curves of every meta stage (:func:`benchmarks.report.files.meta_progress` of a run folder,
+    or :func:`~benchmarks.report.files.load_meta_progress` of a report), one line per stage, one
     panel per quantity of :data:`META_PANELS` that some stage logged: the training-task score
     (maze: success; kitchen: subtasks completed in order), posterior- against prior-mode score, and
     the context diagnostics (:mod:`dcmrl_agent.meta.diagnostics`; the probe's chance level 1 / tasks
-    dotted). Scores are smoothed over ``window`` epochs. The picture goes to ``dest`` (default ``out``)."""
+    dotted). Scores are smoothed over ``window`` epochs. The picture goes to ``dest``."""
     from dcmrl_envs.maze.plot import pyplot
 
-    stages = []
+    lines = []
     kitchen = False
-    for _, config, rows in meta_progress(out):
+    for _, config, rows in stages:
         stage_kitchen = "kitchen" in str(config.get("env", "")).lower()
         kitchen = kitchen or stage_kitchen
         suffix = "return" if stage_kitchen else "success"
@@ -231,24 +232,24 @@ def plot_meta_training(out: Path, window: int, dest: Optional[Path] = None) -> O
             if rows and column in rows[0]:
                 values = np.array([float(r[column]) if r[column] not in ("", None) else np.nan for r in rows])
                 columns[name] = values if "/" in name else stats.window_scores(values, None, window)
-        stages.append((label, columns, config.get("_tasks")))
-    panels = [p for p in META_PANELS if any(c in cols for _, cols, _ in stages for c in p[1])]
+        lines.append((label, columns, config.get("_tasks")))
+    panels = [p for p in META_PANELS if any(c in cols for _, cols, _ in lines for c in p[1])]
     if not panels:
         return None
     plt = pyplot()
     ncols = min(3, len(panels))
     nrows = -(-len(panels) // ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 3.6 * nrows), squeeze=False)
-    colours = _colours([label for label, _, _ in stages])
+    colours = _colours([label for label, _, _ in lines])
     what = "subtasks in order" if kitchen else "success"
     for ax, (title, names, ylim) in zip(axes.flat, panels):
-        for label, columns, _ in stages:
+        for label, columns, _ in lines:
             for style, name in zip(("-", "--"), names):
                 if name in columns:
                     y = columns[name]
                     ax.plot(np.arange(1, len(y) + 1), y, style, color=colours[label], label=label if style == "-" else None)
         if names == ("diag/probe_accuracy",):
-            for tasks in sorted({t for _, _, t in stages if t}):
+            for tasks in sorted({t for _, _, t in lines if t}):
                 ax.axhline(1.0 / tasks, color="gray", linestyle=":", linewidth=1)
                 ax.text(1, 1.0 / tasks + 0.01, f"chance (1/{tasks})", fontsize=7, color="gray")
         ax.set_title(title, fontsize=9)
@@ -264,7 +265,7 @@ def plot_meta_training(out: Path, window: int, dest: Optional[Path] = None) -> O
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.tight_layout(rect=(0, 0.04 + 0.025 * ((len(labels) + 3) // 4), 1, 1))
     fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8, frameon=False)
-    path = (dest or out) / "meta_training.png"
+    path = dest / "meta_training.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
