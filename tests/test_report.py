@@ -338,3 +338,32 @@ def test_meta_training_levels_travel_with_the_tidy_file_into_a_later_sessions_re
     assert report_main([str(clash), "--reps", "100", "--with-tidy", str(report / "results_tidy.csv")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the meta-training dcmrl, seed 0 is in both" in err[0]
+
+
+def test_a_tidy_source_gives_only_the_methods_named_after_its_colon_renamed_as_asked(tmp_path, capsys):
+    """`--with-tidy CSV:dcmrl-e300=dcmrl` takes another suite's runs of the same stage under this suite's name,
+    with their meta-training levels; the methods it does not name stay out."""
+    study, here = tmp_path / "study", tmp_path / "here"
+    _fake_meta_progress(study, 0, "k0", 0.75)
+    for task in range(2):
+        _fake_trial(study, "dcmrl", task, 0, [0] * 20 + [1] * 30, conditioning=20, meta_key="k0")
+        _fake_trial(study, "sac", task, 0, [0] * 50)
+        _fake_trial(here, "spirl", task, 0, [1] * 50)
+    assert report_main([str(study), "--reps", "100"]) == 0
+    rows = list(csv.DictReader((study / "results_tidy.csv").open()))
+    for r in rows:
+        r["method"] = "dcmrl-e300" if r["method"] == "dcmrl" else r["method"]
+    with (study / "results_tidy.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    progress = (study / "meta_progress.csv").read_text().replace(",dcmrl,dcmrl,", ",dcmrl-e300,dcmrl,")
+    (study / "meta_progress.csv").write_text(progress)
+    assert report_main([str(here), "--reps", "100", "--with-tidy", f"{study / 'results_tidy.csv'}:dcmrl-e300=dcmrl"]) == 0
+    summary = _summary(here / "summary.csv")
+    assert {m for m, _, _ in summary} == {"dcmrl", "spirl"}  # sac not taken, dcmrl-e300 renamed
+    assert summary["dcmrl", "train_posterior", ""]["mean"] == "0.75"
+    capsys.readouterr()
+    assert report_main([str(here), "--with-tidy", f"{study / 'results_tidy.csv'}:dcmrl"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has no method dcmrl (it has dcmrl-e300, sac)" in err[0]

@@ -73,6 +73,8 @@ from benchmarks.report.files import (
     load_runs,
     load_tidy,
     merge_meta_stages,
+    parse_tidy_source,
+    take_methods,
     meta_progress,
     meta_training_levels,
     planned_stages,
@@ -145,9 +147,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("out", nargs="?", help="the output folder of python -m benchmarks.run")
     parser.add_argument("--from-tidy", metavar="CSV", nargs="+", default=None,
                         help="rebuild the report from results_tidy.csv files instead (several: their runs together)")
-    parser.add_argument("--with-tidy", metavar="CSV", nargs="+", default=(),
+    parser.add_argument("--with-tidy", metavar="CSV[:NAME[=NEW],...]", nargs="+", default=(),
                         help="add the runs of earlier reports' results_tidy.csv files to those of OUT (e.g. other "
-                             "seeds run in another session); a run in two sources is refused")
+                             "seeds run in another session); a run in two sources is refused. After a colon, take only "
+                             "these methods of the file, NAME=NEW renamed (a method of another suite that is this "
+                             "suite's stage in effect, e.g. maze-epochs/results_tidy.csv:dcmrl-e300=dcmrl)")
     parser.add_argument("--out", dest="dest", metavar="DIR", default=None,
                         help="where the report goes (default: OUT, or the folder of --from-tidy's file)")
     parser.add_argument("--suite", default=None, help="with --from-tidy: the suite, to fill a missing meta_seed column")
@@ -173,7 +177,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print("benchmarks.report: error: give either a run folder OUT or --from-tidy CSV", file=sys.stderr)
         return 2
     try:
-        tidies = [Path(t) for t in (args.from_tidy or [])] + [Path(t) for t in args.with_tidy]
+        sources = [parse_tidy_source(t) for t in [*(args.from_tidy or []), *args.with_tidy]]
+        tidies = [t for t, _ in sources]
         for tidy in tidies:
             if not tidy.is_file():
                 print(f"benchmarks.report: error: no file {tidy}", file=sys.stderr)
@@ -194,11 +199,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             runs = load_runs(run_dir)
             dest = Path(args.dest) if args.dest else run_dir
         own = [(str(run_dir), runs)] if run_dir is not None else []
-        runs = merge_runs(own + [(str(t), load_tidy(t, suite)) for t in tidies])
-        # the meta-training curves of each tidy file's report (its meta_progress.csv, where it wrote one)
         own_meta = [(str(run_dir), meta_progress(run_dir))] if run_dir is not None else []
-        meta = merge_meta_stages(own_meta + [(str(t.parent / META_PROGRESS), load_meta_progress(t.parent / META_PROGRESS))
-                                             for t in tidies if (t.parent / META_PROGRESS).is_file()])
+        loaded = []
+        for tidy, taken in sources:
+            # the meta-training curves of each tidy file's report (its meta_progress.csv, where it wrote one)
+            progress = tidy.parent / META_PROGRESS
+            stages = load_meta_progress(progress) if progress.is_file() else []
+            loaded.append((tidy, progress, *take_methods(load_tidy(tidy, suite), stages, taken, str(tidy))))
+        runs = merge_runs(own + [(str(t), r) for t, _, r, _ in loaded])
+        meta = merge_meta_stages(own_meta + [(str(p), m) for _, p, _, m in loaded])
     except ValueError as err:
         print(f"benchmarks.report: error: {err}", file=sys.stderr)
         return 2

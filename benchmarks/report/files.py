@@ -306,6 +306,40 @@ def link_meta_keys(runs: list[dict[str, Any]], stages: Sequence[MetaStage]) -> N
             run["meta_key"] = keys.get((run["method"], run["meta_seed"]))
 
 
+def parse_tidy_source(spec: str) -> tuple[Path, Optional[dict[str, str]]]:
+    """``PATH`` or ``PATH:NAME[=NEW][,NAME...]``: a ``results_tidy.csv`` and, after the colon, which of its methods
+    to take (all without one), each under its own name or ``NEW``. :class:`ValueError` on an empty name."""
+    path, sep, names = spec.rpartition(":")
+    if not sep or "/" in names or not path:
+        return Path(spec), None
+    taken: dict[str, str] = {}
+    for item in names.split(","):
+        old, _, new = item.partition("=")
+        if not old.strip() or (_ and not new.strip()):
+            raise ValueError(f"tidy source {spec!r}: {item!r} is not NAME or NAME=NEW (e.g. {path}:dcmrl-e300=dcmrl,spirl)")
+        taken[old.strip()] = (new or old).strip()
+    return Path(path), taken
+
+
+def take_methods(runs: list[dict[str, Any]], stages: Sequence[MetaStage], taken: Optional[dict[str, str]],
+                 source: str) -> tuple[list[dict[str, Any]], list[MetaStage]]:
+    """The runs and meta stages of one tidy source whose method ``taken`` names, renamed as it says (all, unchanged,
+    for ``None``). A name the source does not hold is a :class:`ValueError` listing those it does."""
+    if taken is None:
+        return runs, list(stages)
+    held = sorted({r["method"] for r in runs})
+    unknown = sorted(set(taken) - set(held))
+    if unknown:
+        raise ValueError(f"{source} has no method {', '.join(unknown)} (it has {', '.join(held)})")
+    kept_runs = [{**r, "method": taken[r["method"]]} for r in runs if r["method"] in taken]
+    kept_stages = []
+    for key, config, rows in stages:
+        name = _stage_name(config)
+        if name in taken:
+            kept_stages.append((key, {**config, "_label": f"{taken[name]}-seed{config.get('seed')}"}, rows))
+    return kept_runs, kept_stages
+
+
 def meta_training_levels(stages: Sequence[MetaStage], window: int) -> dict[str, dict[str, float]]:
     """Stage key of each meta stage (:func:`meta_progress`) -> its epochs run and the mean of the last
     ``window`` epochs' training-task score (``train``), and in posterior / prior mode where logged."""
