@@ -11,3 +11,14 @@ def one_error_line(capsys, *needles: str) -> str:
     for needle in needles:
         assert needle in err, err
     return err
+
+
+def sigint_at_default() -> None:
+    """``preexec_fn`` of a subprocess that a test stops with Ctrl-C: SIGINT back at its default disposition.
+
+    A shell starts a background job (``cmd &``) with SIGINT ignored, and a child inherits that: a
+    test suite launched that way would send its Ctrl-C to processes that cannot receive it. Python
+    turns a default SIGINT into KeyboardInterrupt, which is what these tests are about."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from benchmarks.suite import RUNNER_FLAGS, SuiteError, load_suite, parse_suite, runner_flag
+from tests.cli_helpers import sigint_at_default
 from tests.test_benchmarks import SMALL
 
 
@@ -106,7 +107,7 @@ def test_ctrl_c_stops_the_runner_and_its_workers_with_one_line(tmp_path):
     out = tmp_path / "demo"
     proc = subprocess.Popen(
         [sys.executable, "-m", "benchmarks.run", "maze-demo", "--out", str(out), "--workers", "2", "--no-progress"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=sigint_at_default,
     )  # fmt: skip
     deadline = time.monotonic() + 120
     while not list(out.glob("*/*/run")) and time.monotonic() < deadline and proc.poll() is None:

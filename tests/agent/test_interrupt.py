@@ -13,7 +13,7 @@ import pytest
 
 import dcmrl_agent.cli as cli
 from dcmrl_agent.common.interrupt import Terminated, interrupted, where_it_stopped
-from tests.cli_helpers import one_error_line
+from tests.cli_helpers import one_error_line, sigint_at_default
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -46,7 +46,8 @@ def test_a_real_signal_mid_training(tmp_path, sig, status, how):
     argv = [sys.executable, "-m", "dcmrl_agent.cli", "meta-train", "--env", "DCMRLMaze-train10-v0", "--skills",
             "pretrained:maze-skills", "--preset", "smoke", "--epochs", "100000", "--out", str(out), "--device", "cpu",
             "--no-progress", "--threads", "1"]  # fmt: skip
-    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=sigint_at_default)
     deadline = time.time() + 120
     while not (out / "checkpoint.pt").exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.2)
