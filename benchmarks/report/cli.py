@@ -73,6 +73,7 @@ from benchmarks.report.files import (
     load_runs,
     load_tidy,
     merge_meta_stages,
+    merge_runs,
     meta_progress,
     meta_training_levels,
     parse_tidy_source,
@@ -125,21 +126,6 @@ def write_report(runs: list[dict[str, Any]], out: Path, window: int = 10, seed: 
         extras += [out / META_PROGRESS, plot_meta_training(stages, window, out)]
     written += [p for p in extras if p]
     return table, written
-
-
-def merge_runs(sources: Sequence[tuple[str, list[dict[str, Any]]]]) -> list[dict[str, Any]]:
-    """The runs of every ``(name, runs)`` source together; a run (method, env, task, seed) found in two
-    sources is a :class:`ValueError` naming both (the same trial reported twice would count twice)."""
-    seen: dict[tuple, str] = {}
-    merged: list[dict[str, Any]] = []
-    for name, runs in sources:
-        for run in runs:
-            key = (run["method"], run["env"], run["task"], run["seed"])
-            if key in seen:
-                raise ValueError(f"run {run['method']}/{run['env']}/task{run['task']}-seed{run['seed']} is in both {seen[key]} and {name}")
-            seen[key] = name
-            merged.append(run)
-    return merged
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -198,16 +184,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 return 2
             runs = load_runs(run_dir)
             dest = Path(args.dest) if args.dest else run_dir
-        own = [(str(run_dir), runs)] if run_dir is not None else []
-        own_meta = [(str(run_dir), meta_progress(run_dir))] if run_dir is not None else []
-        loaded = []
+        run_sources = [(str(run_dir), runs)] if run_dir is not None else []
+        meta_sources = [(str(run_dir), meta_progress(run_dir))] if run_dir is not None else []
         for tidy, taken in sources:
             # the meta-training curves of each tidy file's report (its meta_progress.csv, where it wrote one)
             progress = tidy.parent / META_PROGRESS
             stages = load_meta_progress(progress) if progress.is_file() else []
-            loaded.append((tidy, progress, *take_methods(load_tidy(tidy, suite), stages, taken, str(tidy))))
-        runs = merge_runs(own + [(str(t), r) for t, _, r, _ in loaded])
-        meta = merge_meta_stages(own_meta + [(str(p), m) for _, p, _, m in loaded])
+            tidy_runs, tidy_stages = take_methods(load_tidy(tidy, suite), stages, taken, str(tidy))
+            run_sources.append((str(tidy), tidy_runs))
+            meta_sources.append((str(progress), tidy_stages))
+        runs = merge_runs(run_sources)
+        meta = merge_meta_stages(meta_sources)
     except ValueError as err:
         print(f"benchmarks.report: error: {err}", file=sys.stderr)
         return 2

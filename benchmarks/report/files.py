@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Hashable, Sequence
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, TypeVar
 
 import numpy as np
 
@@ -282,19 +282,37 @@ def load_meta_progress(path: Path) -> list[MetaStage]:
     return found
 
 
+_Item = TypeVar("_Item")
+
+
+def merge_sources(sources: Sequence[tuple[str, Sequence[_Item]]], key: Callable[[_Item], Hashable],
+                  describe: Callable[[_Item], str]) -> list[_Item]:
+    """The items of every ``(name, items)`` source together, in order; a second item of the same ``key`` is a
+    :class:`ValueError` ``"DESCRIBE is in both NAME and NAME"`` (the same result counted twice)."""
+    seen: dict[Hashable, str] = {}
+    merged: list[_Item] = []
+    for name, items in sources:
+        for item in items:
+            k = key(item)
+            if k in seen:
+                raise ValueError(f"{describe(item)} is in both {seen[k]} and {name}")
+            seen[k] = name
+            merged.append(item)
+    return merged
+
+
+def merge_runs(sources: Sequence[tuple[str, Sequence[dict[str, Any]]]]) -> list[dict[str, Any]]:
+    """The runs of every ``(name, runs)`` source together; a run (method, env, task, seed) found in two
+    sources is a :class:`ValueError` naming both (the same trial reported twice would count twice)."""
+    return merge_sources(sources, lambda r: (r["method"], r["env"], r["task"], r["seed"]),
+                         lambda r: f"run {r['method']}/{r['env']}/task{r['task']}-seed{r['seed']}")
+
+
 def merge_meta_stages(sources: Sequence[tuple[str, Sequence[MetaStage]]]) -> list[MetaStage]:
     """The meta stages of every ``(name, stages)`` source together; one meta-training (method and seed) in
     two sources is a :class:`ValueError` naming both (its levels would count twice)."""
-    seen: dict[tuple[str, Any], str] = {}
-    merged: list[MetaStage] = []
-    for name, stages in sources:
-        for stage in stages:
-            who = (_stage_name(stage[1]), stage[1].get("seed"))
-            if who in seen:
-                raise ValueError(f"the meta-training {who[0]}, seed {who[1]} is in both {seen[who]} and {name}")
-            seen[who] = name
-            merged.append(stage)
-    return merged
+    return merge_sources(sources, lambda st: (_stage_name(st[1]), st[1].get("seed")),
+                         lambda st: f"the meta-training {_stage_name(st[1])}, seed {st[1].get('seed')}")
 
 
 def link_meta_keys(runs: list[dict[str, Any]], stages: Sequence[MetaStage]) -> None:
@@ -314,8 +332,8 @@ def parse_tidy_source(spec: str) -> tuple[Path, Optional[dict[str, str]]]:
         return Path(spec), None
     taken: dict[str, str] = {}
     for item in names.split(","):
-        old, _, new = item.partition("=")
-        if not old.strip() or (_ and not new.strip()):
+        old, equals, new = item.partition("=")
+        if not old.strip() or (equals and not new.strip()):
             raise ValueError(f"tidy source {spec!r}: {item!r} is not NAME or NAME=NEW (e.g. {path}:dcmrl-e300=dcmrl,spirl)")
         taken[old.strip()] = (new or old).strip()
     return Path(path), taken
