@@ -83,6 +83,7 @@ nav:
       - The context does not transfer: notes/2026-12-22-frozen-context.md
       - The quick preset's epochs: notes/2026-12-22-quick-preset-epochs.md
       - SiMPL + clip at 300 epochs: notes/2026-12-25-simpl-clip-300.md
+      - The goal-forcing control: notes/2026-12-25-goal-forcing-control.md
   - Architecture: architecture.md
   - Contributing: contributing.md
   - API reference: api.md
