@@ -367,3 +367,18 @@ def test_a_tidy_source_gives_only_the_methods_named_after_its_colon_renamed_as_a
     assert report_main([str(here), "--with-tidy", f"{study / 'results_tidy.csv'}:dcmrl"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "has no method dcmrl (it has dcmrl-e300, sac)" in err[0]
+
+
+def test_summary_csv_keeps_full_precision_so_the_docs_tables_round_as_results_md(tmp_path: Path) -> None:
+    # 20 runs whose mean is 0.5049999... in floating point: results.md prints it 0.50; a summary.csv
+    # that wrote it to 6 digits (0.505) made the docs' tables print 0.51 beside it
+    from benchmarks.report.files import write_summary
+    from benchmarks.report.tables import _cell, fmt, read_summary
+
+    point = float(np.mean([0.05] * 6 + [0.7] * 14))
+    assert f"{point:.2f}" == "0.50"
+    rows = [{"method": "m", "env": "E", "counts": {"ep30": 20}, "ep30": (point, 0.42, 0.59)}]
+    write_summary(rows, [], tmp_path / "summary.csv")
+    (row,) = read_summary(tmp_path / "summary.csv")
+    assert float(row["mean"]) == point
+    assert fmt(_cell(row)) == f"{point:.2f} [0.42, 0.59]"
