@@ -44,6 +44,7 @@ from typing import Any, Optional
 import numpy as np
 
 from benchmarks.report import load_runs, meta_progress, summarise, write_report
+from benchmarks.report.files import csv_float
 from dcmrl_envs.argtypes import OneLineParser, positive_int
 
 BENCH_META = Path(__file__).resolve().parents[2] / "docs" / "benchmarks" / "bench_meta.json"
@@ -300,7 +301,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         w.writeheader()
         for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+            w.writerow({k: (csv_float(v) if isinstance(v, float) else v) for k, v in r.items()})
     (dest / "scaling.md").write_text(markdown(rows + earlier, paper, args.window, epochs_ran))
     plot(rows + earlier, paper, dest / "scaling.png")
     from benchmarks.report.provenance import build_manifest, write_manifest

@@ -185,12 +185,16 @@ def write_tidy(runs: list[dict[str, Any]], path: Path) -> None:
 
 
 
+def csv_float(v: float) -> str:
+    """A float for a CSV that is read back and rounded again: the shortest string that reads back as the
+    same float. At fewer digits the reader rounds another number (a mean of 0.5049999... written as
+    0.505 printed 0.51 in the docs' tables beside results.md's 0.50)."""
+    return repr(float(v))
+
+
 def write_summary(rows: list[dict[str, Any]], pois: list[dict[str, Any]], path: Path, levels: Sequence[dict[str, Any]] = ()) -> None:
     def num(v: float) -> str:
-        # full precision (the shortest string that reads back as the same float): the docs' tables
-        # round what they read here, and must round as results.md rounds the value itself (a mean
-        # of 0.5049999... written as 0.505 printed 0.51 in the tables and 0.50 in results.md)
-        return "" if not np.isfinite(v) else repr(float(v))
+        return "" if not np.isfinite(v) else csv_float(v)
 
     with path.open("w", newline="") as f:
         w = csv.writer(f)
